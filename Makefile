@@ -1,0 +1,34 @@
+# One entry point for setting up, running and testing pbrl-gym.
+PYTHON ?= python3
+VENV ?= .venv
+BIN := $(VENV)/bin
+export MUJOCO_GL ?= egl
+export PYOPENGL_PLATFORM ?= egl
+
+.PHONY: install demo test test-all lint bench
+
+# The stamp file makes installation idempotent: it reruns only when pyproject.toml changes.
+$(VENV)/.installed: pyproject.toml
+	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install -q --upgrade pip
+	$(BIN)/python -m pip install -q torch==2.13.0
+	$(BIN)/python -m pip install -q -e '.[all]'
+	touch $@
+
+install: $(VENV)/.installed
+
+demo: install
+	$(BIN)/pbrl-gym demo
+
+test: install
+	$(BIN)/python -m pytest -q
+
+test-all: install
+	$(BIN)/python -m pytest -q -m ''
+
+lint: install
+	$(BIN)/ruff check pbrl_gym agents tests examples benchmarks
+
+bench: install
+	$(BIN)/python benchmarks/bench_step_overhead.py
+	$(BIN)/python benchmarks/bench_relabel.py

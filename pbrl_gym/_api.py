@@ -1,0 +1,99 @@
+"""The preference API shared by :class:`PreferenceEnv` and :class:`PreferenceVectorEnv`."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from pbrl_gym.query import QueryBatch
+from pbrl_gym.reward_model import RewardModel
+from pbrl_gym.session import PreferenceSession, RewardCallback
+
+__all__ = ["PreferenceAPI"]
+
+
+class PreferenceAPI:
+    """Delegates the query/teacher/reward-model API to ``self.session``."""
+
+    session: PreferenceSession
+
+    @property
+    def reward_model(self) -> RewardModel:
+        """The learned reward (:class:`~pbrl_gym.reward_model.RewardModel`)."""
+        return self.session.reward_model
+
+    @property
+    def num_feedback(self) -> int:
+        """Number of stored (non-skipped) labels, restored ones included."""
+        return self.session.num_feedback
+
+    @property
+    def num_queries(self) -> int:
+        """Number of pairs asked of the teacher (skipped ones included)."""
+        return self.session.num_queries
+
+    @property
+    def max_feedback(self) -> int:
+        """Label budget of the automatic mode and :meth:`request_feedback`."""
+        return self.session.max_feedback
+
+    @property
+    def segment_length(self) -> int:
+        """Steps per segment."""
+        return self.session.segment_length
+
+    def query(self, n: int, sampler: str | None = None) -> QueryBatch:
+        """Draw ``n`` pairs of recorded segments.
+
+        Args:
+            n: Number of pairs.
+            sampler: ``"uniform"``, ``"disagreement"`` or ``"entropy"``; default: the wrapper's.
+
+        Raises:
+            QueryError: Before the buffer holds a complete segment.
+        """
+        return self.session.query(n, sampler)
+
+    def give_feedback(self, batch: QueryBatch, labels: Any, teacher: str = "user") -> int:
+        """Store labels for a query batch.
+
+        Args:
+            batch: What :meth:`query` returned.
+            labels: ``(n,)`` probability that segment 1 is preferred: 0.0, 1.0, 0.5, or NaN
+                to skip (not stored).
+            teacher: Name stored with each label.
+
+        Returns:
+            The number of labels stored.
+
+        Raises:
+            FeedbackError: (a ``ValueError``) on a length mismatch or an unsupported value.
+        """
+        return self.session.give_feedback(batch, labels, teacher)
+
+    def train_reward(self) -> dict[str, float]:
+        """Train the reward ensemble on all stored pairs with the PMR loss (Eq. (5)-(6)).
+
+        Returns:
+            At least ``loss`` and ``accuracy`` (training accuracy on decided labels).
+        """
+        return self.session.train_reward()
+
+    def request_feedback(self, n: int | None = None) -> dict[str, float] | None:
+        """Run one feedback round with the wrapper's teacher (query, label, train, callbacks)."""
+        return self.session.request_feedback(n)
+
+    def on_reward_update(self, callback: RewardCallback) -> None:
+        """Register ``callback(info: dict[str, float])``, called after every reward update."""
+        self.session.on_reward_update(callback)
+
+    def preference_data(self) -> dict[str, Any]:
+        """All stored pairs as arrays (``labels``, ``ids``, ``obs0``, ``act0``, ...)."""
+        return self.session.pairs()
+
+    def state_dict(self) -> dict[str, Any]:
+        """Everything needed to resume: reward model, pairs, counters, RNG state."""
+        return self.session.state_dict()
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Restore what :meth:`state_dict` returned."""
+        self.session.load_state_dict(state)

@@ -1,0 +1,356 @@
+"""A batched ensemble of reward networks trained from pairwise preferences.
+
+Every member is an MLP ``[obs, act, absorbing] -> tanh(.)`` in ``[-1, 1]``. The members are held
+as stacked weight tensors with a leading member dimension, so one forward or backward pass serves
+the whole ensemble (``torch.baddbmm``), never a Python loop over members.
+
+Termination handling: a segment that reaches a terminal state is padded with an *absorbing state*
+(all-zero observation and action, absorbing flag 1) whose reward the model learns like any other
+step. Rewards handed to agents are the learned reward *minus the absorbing state's learned reward*
+(:meth:`RewardModel.predict`), so that "the episode ended" is worth exactly 0 per step afterwards,
+which is what every RL library's terminal handling (no bootstrap after ``terminated``) assumes.
+Bradley-Terry preferences between equal-length segments only determine rewards up to a constant,
+so this shift changes no preference prediction while removing the agent's incentive to avoid (a
+positive constant) or seek (a negative constant) the end of an episode.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+
+from pbrl_gym.errors import ConfigError
+from pbrl_gym.losses import pmr_loss
+from pbrl_gym.spaces import FeatureEncoder
+
+__all__ = ["RewardModelConfig", "EnsembleMLP", "RewardModel", "PairTensors"]
+
+
+@dataclass(frozen=True)
+class RewardModelConfig:
+    """Configuration of the reward ensemble and its training."""
+
+    ensemble_size: int = 3
+    """Number of ensemble members (independently initialised, each on its own shuffled batches)."""
+    hidden_sizes: tuple[int, ...] = (256, 256, 256)
+    """Hidden layer widths of each member."""
+    margin: float = 0.05
+    """PMR margin eps (Eq. (5)-(7)); 0 gives the plain Bradley-Terry loss."""
+    lr: float = 3e-4
+    """Adam learning rate."""
+    batch_size: int = 128
+    """Preference pairs per gradient step and member."""
+    epochs: int = 200
+    """Passes over all stored pairs per :meth:`RewardModel.train` call (PEBBLE's reward_update)."""
+    early_stop_accuracy: float | None = 0.97
+    """Stop an update once the epoch's training accuracy exceeds this (PEBBLE); None disables."""
+
+    def __post_init__(self) -> None:
+        if self.ensemble_size < 1:
+            raise ConfigError(f"ensemble_size must be >= 1; got {self.ensemble_size}")
+        if not self.hidden_sizes or any(h < 1 for h in self.hidden_sizes):
+            raise ConfigError(f"hidden_sizes must be positive widths; got {self.hidden_sizes}")
+        if not 0.0 <= self.margin < 0.5:
+            raise ConfigError(f"margin must lie in [0, 0.5); got {self.margin}")
+        if self.lr <= 0 or self.batch_size < 1 or self.epochs < 1:
+            raise ConfigError(
+                f"lr > 0, batch_size >= 1 and epochs >= 1 required; got lr={self.lr}, "
+                f"batch_size={self.batch_size}, epochs={self.epochs}"
+            )
+
+
+class EnsembleMLP(nn.Module):
+    """``M`` MLPs evaluated in one batched pass.
+
+    Args:
+        in_dim: Input features per step.
+        hidden_sizes: Hidden widths.
+        members: Ensemble size ``M``.
+        generator: Seeded generator for the initial weights.
+    """
+
+    def __init__(
+        self, in_dim: int, hidden_sizes: tuple[int, ...], members: int, generator: torch.Generator
+    ) -> None:
+        super().__init__()
+        sizes = (in_dim, *hidden_sizes, 1)
+        self.weights = nn.ParameterList()
+        self.biases = nn.ParameterList()
+        for fan_in, fan_out in zip(sizes[:-1], sizes[1:], strict=True):
+            bound = 1.0 / math.sqrt(fan_in)
+            w = (torch.rand(members, fan_in, fan_out, generator=generator) * 2 - 1) * bound
+            b = (torch.rand(members, 1, fan_out, generator=generator) * 2 - 1) * bound
+            self.weights.append(nn.Parameter(w))
+            self.biases.append(nn.Parameter(b))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """``x: (M, N, in_dim)`` (or ``(N, in_dim)``, shared by all members) -> ``(M, N)``."""
+        if x.dim() == 2:
+            x = x.unsqueeze(0).expand(len(self.weights[0]), -1, -1)
+        h = x
+        last = len(self.weights) - 1
+        for i, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
+            h = torch.baddbmm(b, h, w)
+            h = torch.tanh(h) if i == last else nn.functional.leaky_relu(h)
+        return h.squeeze(-1)
+
+
+@dataclass(frozen=True)
+class PairTensors:
+    """Preference pairs as model inputs.
+
+    Attributes:
+        x0: ``(N, T, D)`` step features of segments 0 (``D = obs_dim + act_dim + 1``).
+        x1: ``(N, T, D)`` step features of segments 1.
+        labels: ``(N,)`` probability that segment 1 is preferred.
+    """
+
+    x0: torch.Tensor
+    x1: torch.Tensor
+    labels: torch.Tensor
+
+
+def step_features(obs: np.ndarray, act: np.ndarray, absorbing: np.ndarray) -> np.ndarray:
+    """Concatenate ``obs (..., Do)``, ``act (..., Da)`` and the absorbing flag ``(...)``.
+
+    Absorbing steps get zero observation and action features, so all absorbing steps share one
+    input and therefore one learned reward.
+    """
+    keep = (~absorbing.astype(bool))[..., None].astype(np.float32)
+    return np.concatenate(
+        [obs * keep, act * keep, absorbing[..., None].astype(np.float32)], axis=-1
+    ).astype(np.float32, copy=False)
+
+
+class RewardModel:
+    """The learned reward ``r_hat``: a reward ensemble, its optimiser, and fast inference.
+
+    Before the first :meth:`train` call the predictions are those of the randomly initialised
+    networks (shifted by the absorbing reward as for trained ones); they are never the true reward.
+
+    Args:
+        encoder: Turns raw observations/actions into features.
+        config: Ensemble and training settings.
+        seed: Seed of initial weights and batch shuffling.
+
+    Example:
+        >>> import gymnasium as gym
+        >>> enc = FeatureEncoder(gym.spaces.Box(-1, 1, (3,)), gym.spaces.Discrete(2))
+        >>> model = RewardModel(enc, RewardModelConfig(ensemble_size=2, hidden_sizes=(8,)), seed=0)
+        >>> model.predict(np.zeros((4, 3)), np.array([0, 1, 0, 1])).shape
+        (4,)
+    """
+
+    def __init__(
+        self,
+        encoder: FeatureEncoder,
+        config: RewardModelConfig | None = None,
+        seed: int | None = None,
+    ) -> None:
+        self.encoder = encoder
+        self.config = config or RewardModelConfig()
+        self.in_dim = encoder.obs_dim + encoder.act_dim + 1
+        self._gen = torch.Generator().manual_seed(
+            int(seed) if seed is not None else int(np.random.SeedSequence().entropy % 2**63)
+        )
+        self.net = EnsembleMLP(
+            self.in_dim, self.config.hidden_sizes, self.config.ensemble_size, self._gen
+        )
+        self.optimizer = torch.optim.Adam(self.net.parameters(), lr=self.config.lr)
+        self.num_updates = 0
+        self._refresh_cache()
+
+    # ------------------------------------------------------------------ inference
+    def _refresh_cache(self) -> None:
+        """Copy weights to NumPy for low-latency single-step inference."""
+        with torch.no_grad():
+            w = [w.detach().numpy().copy() for w in self.net.weights]
+            self._np_b = [b.detach().numpy().copy() for b in self.net.biases]
+        m, d, h = w[0].shape
+        # First layer of all members as one (D, M*H) matrix: a single GEMM for the ensemble.
+        self._np_w0 = np.ascontiguousarray(w[0].transpose(1, 0, 2).reshape(d, m * h))
+        self._np_b0 = self._np_b[0].reshape(1, m * h)
+        self._np_w = w
+        absorbing = np.zeros((1, self.in_dim), dtype=np.float32)
+        absorbing[0, -1] = 1.0
+        self._absorbing_reward = self._members_np(absorbing)[:, 0]  # (M,)
+
+    def _members_np(self, x: np.ndarray) -> np.ndarray:
+        """``x: (N, D)`` float32 -> raw member rewards ``(M, N)``."""
+        n = x.shape[0]
+        m, _, width = self._np_w[0].shape
+        h = x @ self._np_w0
+        h += self._np_b0
+        h = h.reshape(n, m, width).transpose(1, 0, 2)
+        h = np.maximum(h, 0.01 * h)
+        last = len(self._np_w) - 1
+        for i in range(1, last + 1):
+            h = np.matmul(h, self._np_w[i])
+            h += self._np_b[i]
+            if i == last:
+                np.tanh(h, out=h)
+            else:
+                h = np.maximum(h, 0.01 * h)
+        return h[..., 0]
+
+    @property
+    def absorbing_reward(self) -> np.ndarray:
+        """``(M,)`` raw learned reward of the absorbing state for each member."""
+        return self._absorbing_reward.copy()
+
+    def member_rewards(self, x: np.ndarray) -> np.ndarray:
+        """Shifted rewards of each member for step features ``x: (N, D)`` -> ``(M, N)``."""
+        return self._members_np(np.asarray(x, dtype=np.float32)) - self._absorbing_reward[:, None]
+
+    def predict_features(
+        self, obs_feat: np.ndarray, act_feat: np.ndarray, return_std: bool = False
+    ) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
+        """Learned reward from encoded features ``(B, obs_dim)``, ``(B, act_dim)`` -> ``(B,)``."""
+        n = obs_feat.shape[0]
+        x = np.empty((n, self.in_dim), dtype=np.float32)
+        d_obs = obs_feat.shape[1]
+        x[:, :d_obs] = obs_feat
+        x[:, d_obs:-1] = act_feat
+        x[:, -1] = 0.0
+        r = self._members_np(x) - self._absorbing_reward[:, None]
+        mean = r.mean(axis=0)
+        if return_std:
+            return mean, r.std(axis=0)
+        return mean
+
+    def predict(
+        self, obs: Any, act: Any, return_std: bool = False
+    ) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
+        """Learned reward (ensemble mean) of a batch of raw observations and actions.
+
+        Args:
+            obs: ``(B, *obs_shape)`` (or a dict of such arrays for Dict spaces, ``(B,)`` ints for
+                Discrete).
+            act: ``(B, *act_shape)`` or ``(B,)`` ints for Discrete actions.
+            return_std: Also return the ensemble standard deviation.
+
+        Returns:
+            ``(B,)`` float32 rewards, or ``(mean, std)``.
+        """
+        return self.predict_features(
+            self.encoder.encode_obs(obs), self.encoder.encode_act(act), return_std
+        )
+
+    def relabel(self, obs: Any, act: Any, chunk_size: int = 65536) -> np.ndarray:
+        """Learned rewards for a whole replay buffer, in chunks (multi-threaded torch).
+
+        Args:
+            obs: ``(N, *obs_shape)`` raw observations (dict of arrays for Dict spaces).
+            act: ``(N, *act_shape)`` raw actions.
+            chunk_size: Transitions per forward pass.
+
+        Returns:
+            ``(N,)`` float32 learned rewards, equal to :meth:`predict` up to float rounding.
+        """
+        obs_feat = self.encoder.encode_obs(obs)
+        act_feat = self.encoder.encode_act(act)
+        n = obs_feat.shape[0]
+        out = np.empty(n, dtype=np.float32)
+        shift = torch.from_numpy(self._absorbing_reward)[:, None]
+        with torch.inference_mode():
+            for start in range(0, n, chunk_size):
+                o = obs_feat[start : start + chunk_size]
+                a = act_feat[start : start + chunk_size]
+                x = np.concatenate([o, a, np.zeros((o.shape[0], 1), np.float32)], axis=1)
+                r = self.net(torch.from_numpy(x)) - shift
+                out[start : start + chunk_size] = r.mean(0).numpy()
+        return out
+
+    # ------------------------------------------------------------------ training
+    def train(self, pairs: PairTensors, epochs: int | None = None) -> dict[str, float]:
+        """Fit the ensemble to preference pairs with the PMR loss (Eq. (6)).
+
+        Each member draws its own permutation of the pairs every epoch; all members step together
+        in one batched pass. Training stops early once an epoch's accuracy exceeds
+        ``config.early_stop_accuracy``.
+
+        Args:
+            pairs: Stored pairs as tensors.
+            epochs: Overrides ``config.epochs``.
+
+        Returns:
+            ``loss`` (mean per member, last epoch), ``accuracy`` (training accuracy on decided
+            labels, last epoch) and ``epochs`` run.
+        """
+        n = int(pairs.labels.shape[0])
+        if n == 0:
+            raise ValueError("RewardModel.train needs at least one preference pair; got 0")
+        cfg = self.config
+        m = cfg.ensemble_size
+        epochs = cfg.epochs if epochs is None else int(epochs)
+        t = pairs.x0.shape[1]
+        loss_sum = acc_sum = 0.0
+        ran = 0
+        self.net.train()
+        for epoch in range(epochs):
+            perm = torch.argsort(torch.rand(m, n, generator=self._gen), dim=1)
+            loss_sum = 0.0
+            correct_sum = 0.0
+            decided = 0.0
+            batches = 0
+            for start in range(0, n, cfg.batch_size):
+                idx = perm[:, start : start + cfg.batch_size]  # (M, b)
+                b = idx.shape[1]
+                x0 = pairs.x0[idx].reshape(m, b * t, -1)
+                x1 = pairs.x1[idx].reshape(m, b * t, -1)
+                r0 = self.net(x0).reshape(m, b, t).sum(-1)
+                r1 = self.net(x1).reshape(m, b, t).sum(-1)
+                loss, info = pmr_loss(r0, r1, pairs.labels[idx], cfg.margin)
+                self.optimizer.zero_grad(set_to_none=True)
+                (loss * m).backward()
+                self.optimizer.step()
+                loss_sum += float(loss.detach())
+                c = info["correct"]
+                valid = ~torch.isnan(c)
+                correct_sum += float(c[valid].sum())
+                decided += float(valid.sum())
+                batches += 1
+                self.num_updates += 1
+            loss_sum /= batches
+            acc_sum = correct_sum / decided if decided else float("nan")
+            ran = epoch + 1
+            if (
+                cfg.early_stop_accuracy is not None
+                and decided
+                and acc_sum > cfg.early_stop_accuracy
+            ):
+                break
+        self.net.eval()
+        self._refresh_cache()
+        return {"loss": loss_sum, "accuracy": acc_sum, "epochs": float(ran)}
+
+    @torch.no_grad()
+    def pair_probabilities(self, x0: np.ndarray, x1: np.ndarray) -> np.ndarray:
+        """Each member's ``P[sigma1 > sigma0]`` for segments ``(N, T, D)`` -> ``(M, N)``."""
+        n, t, d = x0.shape
+        r0 = self._members_np(x0.reshape(n * t, d)).reshape(-1, n, t).sum(-1)
+        r1 = self._members_np(x1.reshape(n * t, d)).reshape(-1, n, t).sum(-1)
+        return 1.0 / (1.0 + np.exp(-(r1 - r0)))
+
+    # ------------------------------------------------------------------ persistence
+    def state_dict(self) -> dict[str, Any]:
+        """Weights, optimiser state, generator state and update count."""
+        return {
+            "net": self.net.state_dict(),
+            "optimizer": self.optimizer.state_dict(),
+            "generator": self._gen.get_state(),
+            "num_updates": self.num_updates,
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Restore what :meth:`state_dict` returned."""
+        self.net.load_state_dict(state["net"])
+        self.optimizer.load_state_dict(state["optimizer"])
+        self._gen.set_state(state["generator"])
+        self.num_updates = int(state["num_updates"])
+        self._refresh_cache()

@@ -1,0 +1,148 @@
+"""Turn observations and actions of supported spaces into flat float32 features.
+
+The reward model consumes one flat vector per step. Observations may be ``Box`` (flattened),
+``Discrete`` (one-hot) or ``Dict``/``Tuple`` of those (flattened in the order of
+:func:`gymnasium.spaces.flatten`, i.e. sorted keys for ``Dict``). Actions may be ``Box``
+(flattened) or ``Discrete`` (one-hot).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+
+from pbrl_gym.errors import SpaceError
+
+__all__ = ["FeatureEncoder", "check_supported", "space_signature"]
+
+_OBS_SUPPORTED = "Box, Discrete, or a Dict/Tuple of Box and Discrete"
+_ACT_SUPPORTED = "Box or Discrete"
+
+
+def _obs_ok(space: spaces.Space) -> bool:
+    if isinstance(space, spaces.Box | spaces.Discrete):
+        return True
+    if isinstance(space, spaces.Dict):
+        return all(_obs_ok(s) for s in space.spaces.values())
+    if isinstance(space, spaces.Tuple):
+        return all(_obs_ok(s) for s in space.spaces)
+    return False
+
+
+def check_supported(observation_space: spaces.Space, action_space: spaces.Space, who: str) -> None:
+    """Raise :class:`SpaceError` unless both spaces can be encoded.
+
+    Args:
+        observation_space: The env's observation space.
+        action_space: The env's action space.
+        who: Name of the caller, used in the message (e.g. ``"PreferenceEnv"``).
+    """
+    if not _obs_ok(observation_space):
+        raise SpaceError(
+            f"{who} needs an observation space of {_OBS_SUPPORTED}; got {observation_space!r}. "
+            "Wrap the env with a gymnasium observation wrapper (e.g. FlattenObservation) first."
+        )
+    if not isinstance(action_space, spaces.Box | spaces.Discrete):
+        raise SpaceError(f"{who} needs an action space of {_ACT_SUPPORTED}; got {action_space!r}.")
+    if isinstance(action_space, spaces.Box) and not np.issubdtype(action_space.dtype, np.floating):
+        raise SpaceError(
+            f"{who} needs a floating-point Box action space; got dtype {action_space.dtype}."
+        )
+
+
+def space_signature(observation_space: spaces.Space, action_space: spaces.Space) -> str:
+    """A stable text description of both spaces, used to match a store to an env."""
+    return f"observation_space={observation_space!r}; action_space={action_space!r}"
+
+
+@dataclass(frozen=True)
+class FeatureEncoder:
+    """Encodes batches of raw observations and actions as float32 feature matrices.
+
+    Example:
+        >>> import gymnasium as gym
+        >>> enc = FeatureEncoder(gym.spaces.Discrete(3), gym.spaces.Box(-1, 1, (2,)))
+        >>> enc.encode_obs(np.array([0, 2])).tolist()
+        [[1.0, 0.0, 0.0], [0.0, 0.0, 1.0]]
+    """
+
+    observation_space: spaces.Space
+    action_space: spaces.Space
+
+    def __post_init__(self) -> None:
+        check_supported(self.observation_space, self.action_space, "FeatureEncoder")
+
+    @property
+    def obs_dim(self) -> int:
+        """Length of one observation feature vector."""
+        return int(spaces.flatdim(self.observation_space))
+
+    @property
+    def act_dim(self) -> int:
+        """Length of one action feature vector."""
+        return int(spaces.flatdim(self.action_space))
+
+    def encode_obs(self, obs: Any) -> np.ndarray:
+        """Encode a batch of observations.
+
+        Args:
+            obs: ``(B, *shape)`` for Box, ``(B,)`` ints for Discrete, a dict (or tuple) of such
+                batches for Dict (Tuple) spaces.
+
+        Returns:
+            ``(B, obs_dim)`` float32.
+        """
+        return _encode(self.observation_space, obs, "observation")
+
+    def encode_act(self, act: Any) -> np.ndarray:
+        """Encode a batch of actions: ``(B, *shape)`` or ``(B,)`` -> ``(B, act_dim)`` float32."""
+        return _encode(self.action_space, act, "action")
+
+    def encode_one_obs(self, obs: Any) -> np.ndarray:
+        """Encode a single observation (no batch dimension) -> ``(obs_dim,)`` float32."""
+        return _encode_one(self.observation_space, obs)
+
+    def encode_one_act(self, act: Any) -> np.ndarray:
+        """Encode a single action (no batch dimension) -> ``(act_dim,)`` float32."""
+        return _encode_one(self.action_space, act)
+
+
+def _encode_one(space: spaces.Space, x: Any) -> np.ndarray:
+    if isinstance(space, spaces.Box):
+        return np.asarray(x, dtype=np.float32).reshape(-1)
+    if isinstance(space, spaces.Discrete):
+        out = np.zeros(int(space.n), dtype=np.float32)
+        out[int(x) - int(space.start)] = 1.0
+        return out
+    return np.asarray(spaces.flatten(space, x), dtype=np.float32)
+
+
+def _encode(space: spaces.Space, x: Any, what: str) -> np.ndarray:
+    if isinstance(space, spaces.Box):
+        arr = np.asarray(x, dtype=np.float32)
+        if arr.shape[1:] != space.shape:
+            raise SpaceError(
+                f"expected a batch of {what}s of shape (B, {', '.join(map(str, space.shape))}); "
+                f"got an array of shape {arr.shape}"
+            )
+        return arr.reshape(arr.shape[0], -1)
+    if isinstance(space, spaces.Discrete):
+        idx = np.asarray(x).reshape(-1).astype(np.int64) - int(space.start)
+        if idx.size and (idx.min() < 0 or idx.max() >= space.n):
+            raise SpaceError(
+                f"expected {what}s in {space!r}; got values in [{idx.min() + space.start}, "
+                f"{idx.max() + space.start}]"
+            )
+        out = np.zeros((idx.shape[0], int(space.n)), dtype=np.float32)
+        out[np.arange(idx.shape[0]), idx] = 1.0
+        return out
+    if isinstance(space, spaces.Dict):
+        if not isinstance(x, dict):
+            raise SpaceError(f"expected a dict batch of {what}s for {space!r}; got {type(x)}")
+        return np.concatenate([_encode(s, x[k], what) for k, s in space.spaces.items()], axis=1)
+    if isinstance(space, spaces.Tuple):
+        return np.concatenate([_encode(s, x[i], what) for i, s in enumerate(space.spaces)], axis=1)
+    raise SpaceError(f"cannot encode {what}s of {space!r}")

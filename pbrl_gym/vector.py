@@ -1,0 +1,146 @@
+"""``PreferenceVectorEnv``: the :class:`~pbrl_gym.PreferenceEnv` twin for Gymnasium vector envs."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium.vector import AutoresetMode, VectorEnv, VectorWrapper
+
+from pbrl_gym._api import PreferenceAPI
+from pbrl_gym.errors import ConfigError, PbRLError
+from pbrl_gym.reward_model import RewardModelConfig
+from pbrl_gym.session import PreferenceSession
+from pbrl_gym.teachers import Teacher
+
+__all__ = ["PreferenceVectorEnv"]
+
+
+class PreferenceVectorEnv(VectorWrapper, PreferenceAPI):
+    """Learned rewards for every sub-env of a vector env, from one shared reward model.
+
+    Rewards of all sub-envs are computed in one batched forward pass. Each sub-env records into
+    its own stream of the segment buffer, so segments never mix sub-envs or episodes. With the
+    same reward model and actions it returns the same rewards as per-env
+    :class:`~pbrl_gym.PreferenceEnv` wrappers. ``feedback_every`` counts env steps summed over
+    sub-envs. Both ``NEXT_STEP`` (Gymnasium's default) and ``SAME_STEP`` autoreset modes are
+    supported; in ``NEXT_STEP`` mode the reset step of a sub-env is not recorded and returns 0.
+
+    Args:
+        env: A Gymnasium vector env.
+        **kwargs: As for :class:`~pbrl_gym.PreferenceEnv`.
+
+    Example:
+        >>> import gymnasium as gym
+        >>> from pbrl_gym import PreferenceVectorEnv
+        >>> venv = PreferenceVectorEnv(gym.make_vec("Pendulum-v1", num_envs=4), seed=0)
+        >>> obs, info = venv.reset(seed=0)
+        >>> obs, rewards, term, trunc, info = venv.step(venv.action_space.sample())
+        >>> rewards.shape, info["true_reward"].shape
+        ((4,), (4,))
+    """
+
+    def __init__(
+        self,
+        env: VectorEnv,
+        *,
+        segment_length: int = 50,
+        ensemble_size: int = 3,
+        margin: float = 0.05,
+        sampler: str = "disagreement",
+        teacher: Teacher | None = None,
+        feedback_every: int | None = None,
+        queries_per_feedback: int = 10,
+        max_feedback: int = 100,
+        reward_updates: int = 200,
+        store: str | Path | None = None,
+        seed: int | None = None,
+        buffer_capacity: int = 100_000,
+        reward_config: RewardModelConfig | None = None,
+    ) -> None:
+        if not isinstance(env, VectorEnv):
+            raise ConfigError(
+                f"PreferenceVectorEnv wraps a gymnasium.vector.VectorEnv; got "
+                f"{type(env).__name__}. Use PreferenceEnv for a single env."
+            )
+        super().__init__(env)
+        mode = env.metadata.get("autoreset_mode", AutoresetMode.NEXT_STEP)
+        if mode not in (AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP):
+            raise ConfigError(
+                f"PreferenceVectorEnv supports autoreset modes NEXT_STEP and SAME_STEP; got {mode}"
+            )
+        self._same_step = mode == AutoresetMode.SAME_STEP
+        self.session = PreferenceSession(
+            env.single_observation_space,
+            env.single_action_space,
+            who="PreferenceVectorEnv",
+            num_streams=env.num_envs,
+            segment_length=segment_length,
+            ensemble_size=ensemble_size,
+            margin=margin,
+            sampler=sampler,
+            teacher=teacher,
+            feedback_every=feedback_every,
+            queries_per_feedback=queries_per_feedback,
+            max_feedback=max_feedback,
+            reward_updates=reward_updates,
+            store=store,
+            seed=seed,
+            buffer_capacity=buffer_capacity,
+            reward_config=reward_config,
+        )
+        self._obs_feat: np.ndarray | None = None
+        self._resetting = np.zeros(env.num_envs, dtype=bool)
+        self._streams = np.arange(env.num_envs)
+
+    def reset(
+        self, *, seed: int | list[int] | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[Any, dict[str, Any]]:
+        obs, info = self.env.reset(seed=seed, options=options)
+        for i in range(self.num_envs):
+            self.session.segments.end_episode(i)
+        self._obs_feat = self.session.encoder.encode_obs(obs)
+        self._resetting[:] = False
+        return obs, info
+
+    def step(self, actions: Any) -> tuple[Any, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+        if self._obs_feat is None:
+            raise PbRLError(
+                "PreferenceVectorEnv.step() called before reset(); call env.reset() first"
+            )
+        enc = self.session.encoder
+        act_feat = enc.encode_act(actions)
+        obs, true_rewards, terminated, truncated, info = self.env.step(actions)
+        live = ~self._resetting
+        learned = np.zeros(self.num_envs, dtype=np.float32)
+        if live.any():
+            learned[live] = self.session.reward_model.predict_features(
+                self._obs_feat[live], act_feat[live]
+            )
+        true_r = np.asarray(true_rewards, dtype=np.float32)
+        seg = self.session.segments
+        seg.add_batch(
+            self._streams[live],
+            self._obs_feat[live],
+            act_feat[live],
+            true_r[live],
+            np.asarray(terminated, dtype=bool)[live],
+        )
+        done = np.logical_or(terminated, truncated)
+        for i in np.flatnonzero(done & live):
+            seg.end_episode(int(i))
+        self._resetting = np.zeros_like(done) if self._same_step else done & live
+        self._obs_feat = enc.encode_obs(obs)
+        info = dict(info)
+        info["true_reward"] = true_r
+        update = self.session.after_steps(int(live.sum()))
+        if update is not None:
+            info["reward_update"] = update
+        return obs, learned, terminated, truncated, info
+
+
+def make_vec(env_id: str, num_envs: int, **kwargs: Any) -> PreferenceVectorEnv:
+    """``PreferenceVectorEnv(gymnasium.make_vec(env_id, num_envs), **kwargs)``."""
+    return PreferenceVectorEnv(gym.make_vec(env_id, num_envs=num_envs), **kwargs)

@@ -12,6 +12,7 @@ Example:
 
 from __future__ import annotations
 
+from pbrl_gym import envs as envs  # registers the bundled environments with Gymnasium
 from pbrl_gym.env import PreferenceEnv
 from pbrl_gym.errors import (
     ConfigError,

@@ -15,6 +15,7 @@ is adapted as follows:
 
 from __future__ import annotations
 
+import difflib
 import re
 from typing import Any
 
@@ -117,8 +118,10 @@ def make(
         )
         family = _FAMILY_RE.match(env_id)
         same = [key for key in known if family and key.startswith(family.group(1))]
+        close = difflib.get_close_matches(env_id, known, n=3)
+        hint = f"Did you mean {', '.join(map(repr, close))}? " if close else ""
         raise UnknownEnvError(
-            f"make({env_id!r}): gymnasium-robotics registers no such id. "
+            f"make({env_id!r}): gymnasium-robotics registers no such id. {hint}"
             f"Known ids of this family: {', '.join(same[:12]) or 'none'}"
             f"{', ...' if len(same) > 12 else ''} ({len(known)} gymnasium-robotics ids in all)."
         )
@@ -131,7 +134,7 @@ def make(
     if not isinstance(env.observation_space, gym.spaces.Dict):
         return SuccessInfo(Float32Observation(env), source=_success)
     if flatten:
-        return SuccessInfo(FlattenDictObservation(env, key_order=KEY_ORDER), source=_success)
+        return FlattenDictObservation(SuccessInfo(env, source=_success), key_order=KEY_ORDER)
     return GoalSuccessInfo(env, source=_success)
 
 

@@ -1,0 +1,130 @@
+"""Checks shared by the suite tests (imported by the ``test_suite_*.py`` modules)."""
+
+from __future__ import annotations
+
+import warnings
+
+import gymnasium as gym
+import numpy as np
+from gymnasium.utils.env_checker import check_env
+
+import pbrl_gym
+from pbrl_gym.suites import make
+
+__all__ = [
+    "assert_frame",
+    "assert_reset_deterministic",
+    "assert_rollout_in_space",
+    "check_gymnasium",
+    "check_sb3",
+    "smoke_preference_env",
+]
+
+
+def _ignore_expected_warnings() -> None:
+    # Unbounded state spaces and check_env's "use env.unwrapped" note are expected.
+    warnings.filterwarnings("ignore", message=".*infinity.*")
+    warnings.filterwarnings("ignore", message=".*different from the unwrapped.*")
+
+
+def check_gymnasium(env: gym.Env) -> None:
+    """Gymnasium's ``check_env``; the render path is tested separately (no display here)."""
+    with warnings.catch_warnings():
+        _ignore_expected_warnings()
+        check_env(env, skip_render_check=True)
+
+
+def check_sb3(env: gym.Env) -> None:
+    """Stable-Baselines3's ``check_env``, failing on any of its warnings."""
+    from stable_baselines3.common.env_checker import check_env as sb3_check_env
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        _ignore_expected_warnings()
+        warnings.filterwarnings("ignore", category=DeprecationWarning)
+        sb3_check_env(env, warn=True)
+
+
+def rollout(env: gym.Env, seed: int, steps: int) -> list[np.ndarray]:
+    """Observations of ``steps`` seeded random steps after ``reset(seed=seed)``."""
+    obs, _ = env.reset(seed=seed)
+    env.action_space.seed(seed)
+    observations = [obs]
+    for _ in range(steps):
+        obs, _, terminated, truncated, _ = env.step(env.action_space.sample())
+        observations.append(obs)
+        if terminated or truncated:
+            break
+    return observations
+
+
+def assert_reset_deterministic(env: gym.Env, steps: int = 5) -> None:
+    """Same seed, same trajectory; another seed, another first observation."""
+    first = rollout(env, seed=7, steps=steps)
+    again = rollout(env, seed=7, steps=steps)
+    other = rollout(env, seed=8, steps=0)
+    assert len(first) == len(again)
+    for a, b in zip(first, again, strict=True):
+        np.testing.assert_array_equal(a, b)
+    assert not np.array_equal(first[0], other[0])
+
+
+def assert_rollout_in_space(env: gym.Env, steps: int, seed: int = 0) -> list[dict]:
+    """Random steps: float32 observations inside the space, float rewards; returns the infos."""
+    obs, info = env.reset(seed=seed)
+    env.action_space.seed(seed)
+    infos = [info]
+    for _ in range(steps):
+        assert obs.dtype == np.float32 and obs in env.observation_space
+        obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
+        assert isinstance(reward, float) and np.isfinite(reward)
+        infos.append(info)
+        if terminated or truncated:
+            obs, info = env.reset()
+    return infos
+
+
+def assert_frame(env: gym.Env, height: int = 128, width: int = 128) -> np.ndarray:
+    """``render()`` gives a non-blank ``(height, width, 3)`` uint8 frame that changes with time."""
+    env.reset(seed=0)
+    frame = env.render()
+    assert isinstance(frame, np.ndarray)
+    assert frame.shape == (height, width, 3) and frame.dtype == np.uint8
+    assert frame.max() > 0 and frame.std() > 1.0  # not blank, not one flat colour
+    env.action_space.seed(0)
+    for _ in range(5):
+        env.step(env.action_space.sample())
+    assert not np.array_equal(env.render(), frame)
+    return frame
+
+
+def smoke_preference_env(
+    env_id: str, steps: int = 300, **make_kwargs: object
+) -> tuple[int, list[float]]:
+    """Random actions through ``PreferenceEnv`` with the scripted teacher.
+
+    Returns:
+        The number of labels collected and the learned rewards.
+    """
+    env = pbrl_gym.PreferenceEnv(
+        make(env_id, **make_kwargs),
+        segment_length=10,
+        teacher=pbrl_gym.ScriptedTeacher(seed=0),
+        feedback_every=100,
+        queries_per_feedback=5,
+        max_feedback=10,
+        reward_updates=5,
+        seed=0,
+    )
+    rewards: list[float] = []
+    env.reset(seed=0)
+    env.action_space.seed(0)
+    for _ in range(steps):
+        _, reward, terminated, truncated, info = env.step(env.action_space.sample())
+        assert np.isfinite(info["true_reward"])
+        rewards.append(reward)
+        if terminated or truncated:
+            env.reset()
+    num_feedback = env.num_feedback
+    env.close()
+    return num_feedback, rewards

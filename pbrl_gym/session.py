@@ -195,7 +195,7 @@ class PreferenceSession:
         for i, v in enumerate(lab):
             if not (math.isnan(v) or v in (0.0, 0.5, 1.0)):
                 raise FeedbackError(
-                    f"{self.who}.give_feedback: label at index {i} is {v!r}; expected 0.0 "
+                    f"{self.who}.give_feedback: label at index {i} is {float(v)!r}; expected 0.0 "
                     "(first segment preferred), 1.0 (second), 0.5 (indifferent) or NaN (skip)"
                 )
         if np.isin(

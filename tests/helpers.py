@@ -1,0 +1,84 @@
+"""Small envs with exactly known dynamics for the core tests."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+__all__ = ["GenericTestEnv", "LineWorld"]
+
+
+class GenericTestEnv(gym.Env):
+    """An env whose spaces and step function are given by the test.
+
+    ``step_func(env, action) -> (obs, reward, terminated, truncated, info)``; the default keeps a
+    step counter ``env.t`` and returns a sample of the observation space.
+    """
+
+    metadata = {"render_modes": []}
+
+    def __init__(
+        self,
+        observation_space: gym.Space | None = None,
+        action_space: gym.Space | None = None,
+        step_func: Callable[..., tuple[Any, float, bool, bool, dict]] | None = None,
+        max_steps: int = 20,
+    ) -> None:
+        self.observation_space = observation_space or gym.spaces.Box(-1, 1, (3,), np.float32)
+        self.action_space = action_space or gym.spaces.Box(-1, 1, (2,), np.float32)
+        self.step_func = step_func
+        self.max_steps = max_steps
+        self.t = 0
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        self.observation_space.seed(seed)
+        self.t = 0
+        return self.observation_space.sample(), {}
+
+    def step(self, action):
+        self.t += 1
+        if self.step_func is not None:
+            return self.step_func(self, action)
+        reward = (
+            float(np.sum(np.asarray(action, dtype=np.float64)))
+            if isinstance(self.action_space, gym.spaces.Box)
+            else float(action)
+        )
+        return self.observation_space.sample(), reward, False, self.t >= self.max_steps, {}
+
+
+class LineWorld(gym.Env):
+    """A goal-reaching task: walk right along a line; reaching ``x >= goal`` ends the episode.
+
+    Observation ``[x / goal]``; actions 0 (left) and 1 (right). The true reward is -1 per step
+    (a cost), so the best policy reaches the goal as fast as possible and *seeks* termination.
+    """
+
+    metadata = {"render_modes": []}
+
+    def __init__(self, goal: int = 6, max_steps: int = 30) -> None:
+        self.goal = goal
+        self.max_steps = max_steps
+        self.observation_space = gym.spaces.Box(-10.0, 10.0, (1,), np.float32)
+        self.action_space = gym.spaces.Discrete(2)
+        self.x = 0
+        self.t = 0
+
+    def _obs(self) -> np.ndarray:
+        return np.array([self.x / self.goal], dtype=np.float32)
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        self.x = 0
+        self.t = 0
+        return self._obs(), {}
+
+    def step(self, action):
+        self.t += 1
+        self.x = max(self.x + (1 if int(action) == 1 else -1), -self.goal)
+        terminated = self.x >= self.goal
+        return self._obs(), -1.0, terminated, self.t >= self.max_steps and not terminated, {}

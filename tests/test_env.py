@@ -1,0 +1,212 @@
+from __future__ import annotations
+
+import math
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+from pbrl_gym import (
+    ConfigError,
+    FeedbackError,
+    PreferenceEnv,
+    QueryError,
+    ScriptedTeacher,
+)
+from tests.helpers import GenericTestEnv, LineWorld
+
+
+def small(env, **kw):
+    kw.setdefault("segment_length", 5)
+    kw.setdefault("reward_updates", 5)
+    kw.setdefault("seed", 0)
+    return PreferenceEnv(env, **kw)
+
+
+def run(env, steps, seed=0):
+    obs, _ = env.reset(seed=seed)
+    out = []
+    for i in range(steps):
+        obs, r, term, trunc, info = env.step(env.action_space.sample())
+        out.append((r, info))
+        if term or trunc:
+            obs, _ = env.reset(seed=seed + i + 1)
+    return out
+
+
+@pytest.mark.parametrize(
+    "make",
+    [
+        lambda: gym.make("Pendulum-v1"),  # Box obs, Box act
+        lambda: gym.make("CartPole-v1"),  # Box obs, Discrete act
+        lambda: gym.make("FrozenLake-v1"),  # Discrete obs (one-hot), Discrete act
+        lambda: gym.make("Hopper-v5"),  # MuJoCo, terminating
+        lambda: GenericTestEnv(  # Dict obs, Box act
+            observation_space=gym.spaces.Dict(
+                {"pos": gym.spaces.Box(-1, 1, (2,), np.float32), "mode": gym.spaces.Discrete(3)}
+            )
+        ),
+    ],
+    ids=["box-box", "box-discrete", "discrete-discrete", "mujoco", "dict-box"],
+)
+def test_check_env_passes_on_wrapped_envs(make, monkeypatch):
+    monkeypatch.setenv("SDL_VIDEODRIVER", "dummy")
+    env = small(make())
+    # MuJoCo's "human" render mode needs a display, which CI has not.
+    check_env(env, skip_render_check="human" in env.metadata.get("render_modes", []))
+
+
+def test_true_reward_passes_through_and_learned_reward_is_the_model():
+    raw = gym.make("Pendulum-v1")
+    env = small(gym.make("Pendulum-v1"))
+    raw.reset(seed=3)
+    obs, _ = env.reset(seed=3)
+    for _ in range(20):
+        a = env.action_space.sample()
+        _, r_raw, *_ = raw.step(a)
+        prev = obs
+        obs, r, _, _, info = env.step(a)
+        assert isinstance(r, float)
+        assert info["true_reward"] == pytest.approx(float(r_raw))
+        expected = env.reward_model.predict(prev[None], a[None])[0]
+        assert r == pytest.approx(float(expected), abs=1e-6)
+        assert r != pytest.approx(info["true_reward"])
+
+
+def test_query_shapes_and_samplers():
+    env = small(gym.make("CartPole-v1"))
+    with pytest.raises(QueryError, match="no complete segment"):
+        env.query(2)
+    run(env, 60)
+    for sampler in ("uniform", "disagreement", "entropy"):
+        b = env.query(4, sampler=sampler)
+        assert b.obs0.shape == (4, 5, 4) and b.act0.shape == (4, 5, 2)  # one-hot actions
+        assert b.obs1.shape == (4, 5, 4) and b.act1.shape == (4, 5, 2)
+        assert b.true_rewards0.shape == (4, 5) and b.true_rewards1.shape == (4, 5)
+    ids = np.concatenate([env.query(3).ids, env.query(3).ids])
+    assert len(set(ids.tolist())) == 6
+    with pytest.raises(ConfigError, match="sampler must be one of"):
+        env.query(2, sampler="best")
+
+
+def test_disagreement_sampler_picks_the_most_disputed_candidates():
+    env = small(gym.make("Pendulum-v1"), ensemble_size=5)
+    run(env, 100)
+    b = env.query(5, sampler="disagreement")
+    from pbrl_gym.reward_model import step_features
+
+    def std(batch):
+        p = env.reward_model.pair_probabilities(
+            step_features(batch.obs0, batch.act0, batch.absorbing0),
+            step_features(batch.obs1, batch.act1, batch.absorbing1),
+        )
+        return p.std(0)
+
+    uniform = env.query(200, sampler="uniform")
+    assert std(b).min() >= np.quantile(std(uniform), 0.7)
+
+
+def test_give_feedback_validates_labels_and_skips_nan():
+    env = small(gym.make("Pendulum-v1"))
+    run(env, 50)
+    b = env.query(4)
+    with pytest.raises(FeedbackError, match="got 3 labels for a batch of 4"):
+        env.give_feedback(b, [0, 1, 0.5])
+    with pytest.raises(FeedbackError, match="label at index 2 is 0.7"):
+        env.give_feedback(b, [0, 1, 0.7, 1])
+    with pytest.raises(ValueError, match="index 0"):  # FeedbackError is a ValueError
+        env.give_feedback(b, [2, 1, 0, 1])
+    assert env.give_feedback(b, [0.0, math.nan, 0.5, 1.0]) == 3
+    assert env.num_feedback == 3
+    with pytest.raises(FeedbackError, match="already been labelled"):
+        env.give_feedback(b, [0, 0, 0, 0])
+    info = env.train_reward()
+    assert {"loss", "accuracy"} <= info.keys()
+
+
+def test_automatic_mode_spends_the_budget_and_fires_callbacks():
+    seen = []
+    env = small(
+        gym.make("Pendulum-v1"),
+        teacher=ScriptedTeacher(seed=0),
+        feedback_every=40,
+        queries_per_feedback=4,
+        max_feedback=10,
+    )
+    env.on_reward_update(seen.append)
+    run(env, 400)
+    assert env.num_queries == 10 and env.num_feedback == 10
+    assert len(seen) == 3 and all("accuracy" in s for s in seen)
+
+
+def test_untrained_reward_changes_after_training():
+    env = small(gym.make("Pendulum-v1"), teacher=ScriptedTeacher(seed=0))
+    run(env, 100)
+    x = np.zeros((1, 3), np.float32)
+    a = np.zeros((1, 1), np.float32)
+    before = env.reward_model.predict(x, a)
+    env.request_feedback(10)
+    assert env.reward_model.predict(x, a) != pytest.approx(before)
+
+
+def test_bad_configuration_is_reported():
+    with pytest.raises(ConfigError, match="automatic feedback needs a teacher"):
+        PreferenceEnv(gym.make("Pendulum-v1"), feedback_every=10)
+    with pytest.raises(ConfigError, match="margin must lie in"):
+        PreferenceEnv(gym.make("Pendulum-v1"), margin=0.7)
+    with pytest.raises(QueryError, match="at least one stored label"):
+        PreferenceEnv(gym.make("Pendulum-v1")).train_reward()
+
+
+def test_same_seed_gives_identical_learned_rewards():
+    def rewards(seed):
+        env = small(
+            gym.make("Pendulum-v1"),
+            teacher=ScriptedTeacher(seed=1),
+            seed=seed,
+            feedback_every=50,
+            max_feedback=20,
+        )
+        env.action_space.seed(0)
+        return np.array([r for r, _ in run(env, 200)])
+
+    a, b, c = rewards(7), rewards(7), rewards(8)
+    np.testing.assert_array_equal(a, b)
+    assert not np.allclose(a, c)
+
+
+def test_termination_learned_reward_makes_reaching_the_goal_worth_it():
+    """On a goal task with a step cost, learned rewards must not teach avoiding the end."""
+    env = PreferenceEnv(
+        LineWorld(goal=6, max_steps=30),
+        segment_length=8,
+        teacher=ScriptedTeacher(seed=0),
+        sampler="uniform",
+        seed=0,
+    )
+    rng = np.random.default_rng(0)
+    for ep in range(120):
+        env.reset(seed=ep)
+        p_right = rng.uniform(0.3, 1.0)
+        done = False
+        while not done:
+            _, _, term, trunc, _ = env.step(int(rng.random() < p_right))
+            done = term or trunc
+    for _ in range(6):
+        env.request_feedback(25)
+    xs = np.linspace(-1, 5 / 6, 12, dtype=np.float32)[:, None]
+    for a in (0, 1):
+        r = env.reward_model.predict(xs, np.full(len(xs), a))
+        assert (r < 0).all(), f"steps must cost relative to the absorbing end; got {r}"
+    # The learned return of walking straight to the goal beats dawdling until the time limit.
+    straight = env.reward_model.predict(np.arange(6, dtype=np.float32)[:, None] / 6, np.ones(6))
+    dawdle_x = np.array([0, 1] * 15, dtype=np.float32)[:, None] / 6
+    dawdle = env.reward_model.predict(dawdle_x, np.array([1, 0] * 15))
+    assert straight.sum() > dawdle.sum()
+
+
+def test_step_before_reset_is_an_error():
+    env = small(gym.make("Pendulum-v1"))
+    with pytest.raises(Exception, match="before reset"):
+        env.step(env.action_space.sample())

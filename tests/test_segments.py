@@ -1,0 +1,56 @@
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from pbrl_gym import ConfigError, QueryError
+from pbrl_gym.segments import SegmentBuffer
+
+
+def fill(buf, episodes):
+    """episodes: list of (length, terminated); obs encodes (episode, step)."""
+    for e, (length, term) in enumerate(episodes):
+        buf.end_episode(0)
+        for t in range(length):
+            buf.add(0, np.array([e, t], np.float32), np.zeros(1), 1.0, term and t == length - 1)
+
+
+def test_segments_never_mix_episodes():
+    buf = SegmentBuffer(2, 1, segment_length=4, capacity=1000)
+    fill(buf, [(7, False), (5, False), (9, False)])
+    seg = buf.sample(500, np.random.default_rng(0))
+    assert not seg.absorbing.any()
+    assert (seg.obs[:, :, 0] == seg.obs[:, :1, 0]).all()  # one episode per segment
+    assert (np.diff(seg.obs[:, :, 1], axis=1) == 1).all()  # consecutive steps
+    assert buf.num_valid_starts() == (7 - 3) + (5 - 3) + (9 - 3)
+
+
+def test_terminal_episodes_are_padded_with_absorbing_steps():
+    buf = SegmentBuffer(2, 1, segment_length=4, capacity=1000)
+    fill(buf, [(2, True), (3, False)])  # a short truncated episode yields no segment
+    assert buf.num_valid_starts() == 2
+    seg = buf.sample(100, np.random.default_rng(0))
+    real = (~seg.absorbing).sum(1)
+    assert set(real.tolist()) == {1, 2}
+    assert (seg.obs[seg.absorbing] == 0).all() and (seg.true_rewards[seg.absorbing] == 0).all()
+    assert (seg.true_rewards[~seg.absorbing] == 1).all()
+    assert (seg.obs[:, 0, 0] == 0).all()  # all from the terminated episode
+
+
+def test_oldest_steps_are_dropped():
+    buf = SegmentBuffer(2, 1, segment_length=3, capacity=10)
+    fill(buf, [(8, False), (8, False)])
+    assert len(buf) == 10 and buf.total_steps == 16
+    seg = buf.sample(200, np.random.default_rng(1))
+    # Only the last 2 steps of episode 0 survive: too few for a segment.
+    assert (seg.obs[:, 0, 0] == 1).all()
+    assert seg.ids.min() >= 8
+
+
+def test_errors():
+    buf = SegmentBuffer(2, 1, segment_length=5, capacity=100)
+    fill(buf, [(4, False)])
+    with pytest.raises(QueryError, match="no complete segment of 5 steps"):
+        buf.sample(1, np.random.default_rng(0))
+    with pytest.raises(ConfigError, match="fewer than segment_length"):
+        SegmentBuffer(2, 1, segment_length=50, capacity=64, num_streams=2)

@@ -1,0 +1,52 @@
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+from pbrl_gym import PreferenceEnv, SpaceError
+from pbrl_gym.spaces import FeatureEncoder
+from tests.helpers import GenericTestEnv
+
+
+def test_discrete_observations_are_one_hot():
+    enc = FeatureEncoder(gym.spaces.Discrete(4, start=1), gym.spaces.Discrete(2))
+    assert enc.obs_dim == 4 and enc.act_dim == 2
+    np.testing.assert_array_equal(enc.encode_obs(np.array([1, 4])), [[1, 0, 0, 0], [0, 0, 0, 1]])
+    np.testing.assert_array_equal(enc.encode_one_obs(3), [0, 0, 1, 0])
+
+
+def test_dict_observations_are_flattened_like_gymnasium():
+    space = gym.spaces.Dict({"b": gym.spaces.Box(-1, 1, (2,)), "a": gym.spaces.Discrete(3)})
+    enc = FeatureEncoder(space, gym.spaces.Box(-1, 1, (1,)))
+    sample = space.sample()
+    single = enc.encode_one_obs(sample)
+    np.testing.assert_allclose(single, gym.spaces.flatten(space, sample))
+    batch = {k: np.stack([v, v]) for k, v in sample.items()}
+    np.testing.assert_allclose(enc.encode_obs(batch), np.stack([single, single]))
+
+
+@pytest.mark.parametrize(
+    "obs_space, act_space, match",
+    [
+        (
+            gym.spaces.MultiDiscrete([2, 3]),
+            gym.spaces.Discrete(2),
+            "observation space.*MultiDiscrete",
+        ),
+        (gym.spaces.Box(-1, 1, (2,)), gym.spaces.MultiBinary(3), "action space of Box or Discrete"),
+        (gym.spaces.Text(5), gym.spaces.Discrete(2), "observation space.*Text"),
+    ],
+)
+def test_unsupported_spaces_fail_at_construction(obs_space, act_space, match):
+    env = GenericTestEnv(observation_space=obs_space, action_space=act_space)
+    with pytest.raises(SpaceError, match=match):
+        PreferenceEnv(env)
+
+
+def test_batch_shape_mismatch_is_reported():
+    enc = FeatureEncoder(gym.spaces.Box(-1, 1, (3,)), gym.spaces.Box(-1, 1, (2,)))
+    with pytest.raises(SpaceError, match=r"shape \(B, 3\).*\(4, 2\)"):
+        enc.encode_obs(np.zeros((4, 2)))
+    with pytest.raises(SpaceError, match="values in"):
+        FeatureEncoder(gym.spaces.Discrete(2), gym.spaces.Discrete(2)).encode_act(np.array([5]))

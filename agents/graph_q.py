@@ -106,6 +106,7 @@ class TransitionGraph:
         self.act = np.zeros(cap, np.int64)
         self.dst = np.zeros(cap, np.int64)
         self.terminated = np.zeros(cap, bool)
+        self.transition_reward = np.zeros(cap, np.float32)
         self.pos = 0
         self.size = 0
         self._cursor = -1  # ring index the backward sweep of update() visits next
@@ -245,6 +246,7 @@ class TransitionGraph:
         succ = acts[a]
         succ[(d, term)] = succ.get((d, term), 0) + 1
         self.reward[s, a] = reward
+        self.transition_reward[i] = reward
         self.src[i], self.act[i], self.dst[i], self.terminated[i] = s, a, d, term
         self.pos = (i + 1) % self.cfg.capacity
         self.size = min(self.size + 1, self.cfg.capacity)
@@ -335,7 +337,8 @@ class TransitionGraph:
         """A uniform batch of stored transitions with the Q-hat and dA of their source.
 
         Returns:
-            ``obs (B, *obs_shape)``, ``act (B,)`` int64, ``reward (B,)`` float32,
+            ``obs (B, *obs_shape)``, ``act (B,)`` int64, ``reward (B,)`` float32 (the reward
+            stored with the transition, i.e. r-hat(s, a) after a relabel),
             ``next_obs (B, *obs_shape)``, ``terminated (B,)`` bool, ``qhat (B, A)`` float32,
             ``mask (B, A)`` bool (dA(s)).
         """
@@ -346,7 +349,7 @@ class TransitionGraph:
         return {
             "obs": self.obs[s],
             "act": a,
-            "reward": self.reward[s, a],
+            "reward": self.transition_reward[idx],
             "next_obs": self.obs[d],
             "terminated": self.terminated[idx],
             "qhat": self.q[s].astype(np.float32),
@@ -358,6 +361,8 @@ class TransitionGraph:
         self, reward_fn: Callable[[np.ndarray, np.ndarray], np.ndarray], chunk: int = 65_536
     ) -> dict[str, float]:
         """Recompute r-hat(s, a) of every stored state-action pair (shared by its edges).
+
+        Every stored transition's reward is set to the r-hat of its pair as well.
 
         Args:
             reward_fn: Maps raw ``obs (M, *obs_shape)`` and ``act (M,)`` to rewards ``(M,)``,
@@ -379,6 +384,8 @@ class TransitionGraph:
                     f"{v.shape[0]} state-action pairs; expected one per pair."
                 )
             self.reward[v, a] = r
+        n = self.size
+        self.transition_reward[:n] = self.reward[self.src[:n], self.act[:n]]
         return {
             "graph/relabel_pairs": float(len(vids)),
             "graph/relabel_s": time.perf_counter() - start,
@@ -396,6 +403,7 @@ class TransitionGraph:
             "act": self.act[: self.size].copy(),
             "dst": self.dst[: self.size].copy(),
             "terminated": self.terminated[: self.size].copy(),
+            "transition_reward": self.transition_reward[: self.size].copy(),
             "pos": self.pos,
             "size": self.size,
             "capacity": self.cfg.capacity,
@@ -415,6 +423,7 @@ class TransitionGraph:
         self.obs[:n], self.q[:n], self.reward[:n] = d["obs"], d["q"], d["reward"]
         self.src[:size], self.act[:size] = d["src"], d["act"]
         self.dst[:size], self.terminated[:size] = d["dst"], d["terminated"]
+        self.transition_reward[:size] = d["transition_reward"]
         self.pos, self.size, self._cursor, self._swept = int(d["pos"]), size, -1, 0
         self._refs = [0] * n
         self._edges = [{} for _ in range(n)]

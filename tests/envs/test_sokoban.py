@@ -165,3 +165,69 @@ def test_generator_is_a_function_of_the_rng_state():
     b = generate_room(7, 7, 2, np.random.default_rng(7))
     assert a == b and not a.solved
     assert a.player not in a.walls and not (a.boxes & a.walls)
+
+
+def _trajectory_reward(model, env_id, seed, actions):
+    env = gym.make(env_id)
+    obs, _ = env.reset(seed=seed)
+    observations, terminated = [], False
+    for a in actions:
+        observations.append(obs)
+        obs, _, terminated, _, _ = env.step(a)
+    return model.predict(np.stack(observations), np.asarray(actions)), terminated
+
+
+@pytest.fixture
+def one_torch_thread():
+    import torch
+
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
+
+
+def test_learned_reward_does_not_teach_avoiding_the_solution(one_torch_thread):
+    """Sokoban ends when solved: with PreferenceEnv's absorbing state, solving must pay."""
+    import pbrl_gym
+
+    env_id = "pbrl/Sokoban-Push-5x5-1-v0"
+    env = pbrl_gym.PreferenceEnv(
+        gym.make(env_id), segment_length=10, teacher=pbrl_gym.ScriptedTeacher(seed=0),
+        sampler="uniform", queries_per_feedback=150, max_feedback=300, reward_updates=30, seed=0,
+    )  # fmt: skip
+    rng = np.random.default_rng(0)
+    for ep in range(300):  # random play, half the episodes finished by the solver
+        env.reset(seed=ep)
+        for _ in range(int(rng.integers(0, 8))):
+            _, _, terminated, truncated, _ = env.step(int(rng.integers(0, 4)))  # moves only
+        plan = (
+            solve(env.unwrapped.room) if ep % 2 == 0 else [int(a) for a in rng.integers(0, 8, 20)]
+        )
+        for a in plan:
+            _, _, terminated, truncated, _ = env.step(a)
+            if terminated or truncated:
+                break
+    env.request_feedback()
+    env.request_feedback()
+    assert env.num_feedback == 300
+    model = env.reward_model
+    horizon = env.segment_length
+    beats_same_length, beats_wandering = 0, 0
+    rooms = range(1000, 1030)
+    for seed in rooms:
+        probe = gym.make(env_id)
+        probe.reset(seed=seed)
+        plan = solve(probe.unwrapped.room)
+        assert len(plan) <= horizon
+        r_solve, solved = _trajectory_reward(model, env_id, seed, plan)
+        assert solved
+        # walking around without pushing never solves
+        walk = [int(a) for a in np.random.default_rng(seed).integers(0, 4, 120)]
+        r_walk, solved = _trajectory_reward(model, env_id, seed, walk)
+        assert not solved
+        # after termination the agent gets the absorbing state's reward, exactly 0
+        beats_same_length += r_solve.sum() > r_walk[:horizon].sum()
+        beats_wandering += r_solve.sum() > r_walk.sum()
+    assert beats_same_length >= 27
+    assert beats_wandering >= 27

@@ -58,10 +58,12 @@ def configure_headless_gl() -> dict[str, str]:
 
 
 def simplify_rendering(model: Any) -> None:
-    """Turn off shadows and reflections of a MuJoCo model, in place.
+    """Turn off shadows, reflections and anti-aliasing of a MuJoCo model, in place.
 
-    This only changes how frames look (and how fast they render: about 3x faster at 128x128
-    on a CPU with llvmpipe); the dynamics are untouched.
+    This only changes how frames look, and how fast they render on a CPU (Mesa llvmpipe):
+    at 128 x 128, 2-5x faster without shadows and reflections, and about 2x faster again
+    without multi-sample anti-aliasing. The dynamics are untouched. Call it before the first
+    frame is rendered: the anti-aliasing setting is read when the GL context is created.
 
     Args:
         model: A ``mujoco.MjModel`` (e.g. ``env.unwrapped.model``).
@@ -75,6 +77,7 @@ def simplify_rendering(model: Any) -> None:
     """
     model.light_castshadow[:] = 0
     model.mat_reflectance[:] = 0.0
+    model.vis.quality.offsamples = 0
 
 
 def suite_not_installed(

@@ -11,8 +11,8 @@ The env comes from Shimmy's dm_control compatibility layer and is adapted as fol
 - Episodes are truncated by a ``TimeLimit`` at the task's own step limit (1000 for the
   suite's tasks), so ``env.spec.max_episode_steps`` is set.
 - ``render_mode="rgb_array"`` renders ``width x height`` frames (128 x 128 by default) from
-  ``camera_id`` (0, or 2 for ``quadruped`` as in dm_control's pixel benchmarks), with shadows
-  and reflections off unless ``fast_render=False``.
+  ``camera_id`` (0, or 2 for ``quadruped`` as in dm_control's pixel benchmarks), with shadows,
+  reflections and anti-aliasing off unless ``fast_render=False``.
 - ``reset(seed=...)`` reseeds the task's ``RandomState``, so it is deterministic.
 """
 
@@ -45,7 +45,7 @@ class DMControlAdapter(FlattenDictObservation):
 
     Args:
         env: A Shimmy ``DmControlCompatibilityV0`` env (possibly wrapped).
-        fast_render: Turn off shadows and reflections (about 3x faster frames on a CPU).
+        fast_render: Turn off shadows, reflections and anti-aliasing (faster frames on a CPU).
 
     Example:
         >>> from pbrl_gym.suites import make
@@ -109,7 +109,7 @@ def make(
         width: Frame width in pixels.
         height: Frame height in pixels.
         camera_id: Camera to render from (default 0; 2 for ``quadruped``).
-        fast_render: Turn off shadows and reflections when rendering.
+        fast_render: Turn off shadows, reflections and anti-aliasing when rendering.
         **kwargs: Forwarded to :func:`gymnasium.make` (e.g. ``max_episode_steps``).
 
     Returns:

@@ -14,7 +14,7 @@ declares a goal that is always zero although observations carry it, so it fails
   terminate on success; they are truncated after 500 steps.
 - ``render_mode="rgb_array"`` gives ``width x height`` frames (128 x 128) from ``camera_name``
   (``"corner2"``), upright (Meta-World's ``corner`` cameras are rolled by 180 degrees), with
-  shadows and reflections off unless ``fast_render=False``.
+  shadows, reflections and anti-aliasing off unless ``fast_render=False``.
 """
 
 from __future__ import annotations
@@ -73,7 +73,7 @@ class MetaWorldAdapter(gym.Wrapper, gym.utils.RecordConstructorArgs):
         env: An instance of a Meta-World v3 env class (e.g. ``SawyerButtonPressEnvV3``).
         task_seed: If given, one task drawn from this seed is used for every episode;
             otherwise a task is drawn from the env's generator at every reset.
-        fast_render: Turn off shadows and reflections when rendering.
+        fast_render: Turn off shadows, reflections and anti-aliasing when rendering.
 
     Example:
         >>> from pbrl_gym.suites import make

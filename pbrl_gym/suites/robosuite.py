@@ -16,7 +16,8 @@ generator). :class:`RobosuiteEnv` is a Gymnasium env of its own around ``robosui
   (``max_episode_steps``) and never terminate early.
 - Resets keep the compiled model (``hard_reset=False``): about 1 ms instead of 2 s.
 - ``render_mode="rgb_array"`` gives ``width x height`` frames (128 x 128) from ``camera_name``
-  (``"frontview"``), with shadows and reflections off unless ``fast_render=False``.
+  (``"frontview"``), with shadows, reflections and anti-aliasing off unless
+  ``fast_render=False``.
 """
 
 from __future__ import annotations
@@ -81,7 +82,7 @@ class RobosuiteEnv(gym.Env):
         keys: Observation keys to concatenate; ``None`` for ``object-state`` and each robot's
             ``proprio-state``.
         reward_shaping: Dense (``True``) or sparse task reward.
-        fast_render: Turn off shadows and reflections when rendering.
+        fast_render: Turn off shadows, reflections and anti-aliasing when rendering.
         **suite_kwargs: Further ``robosuite.make`` arguments (``control_freq``,
             ``controller_configs``, ``initialization_noise``, ``hard_reset``, ...).
 

@@ -10,7 +10,8 @@ is adapted as follows:
 - ``info["success"]`` is a float, 0.0 or 1.0: the suite's ``info["success"]`` (mazes) or
   ``info["is_success"]`` (Fetch, hand). Rewards are Python floats.
 - ``render_mode="rgb_array"`` frames are ``width x height`` (128 x 128 by default) for the
-  MuJoCo-based envs, with shadows and reflections off unless ``fast_render=False``.
+  MuJoCo-based envs, with shadows, reflections and anti-aliasing off unless
+  ``fast_render=False``.
 """
 
 from __future__ import annotations
@@ -90,7 +91,7 @@ def make(
         render_mode: ``None``, ``"rgb_array"`` or ``"human"``.
         width: Frame width in pixels (MuJoCo-based envs).
         height: Frame height in pixels (MuJoCo-based envs).
-        fast_render: Turn off shadows and reflections when rendering.
+        fast_render: Turn off shadows, reflections and anti-aliasing when rendering.
         flatten: Flatten Dict goal observations (default). ``flatten=False`` keeps the
             suite's Dict observations and ``compute_reward``, as goal-relabelling methods
             (e.g. Stable-Baselines3's HER) expect.

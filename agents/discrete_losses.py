@@ -1,0 +1,253 @@
+"""Q-network and the losses of DQN and of STAR's regularised DQN (Eq. (12) of the STAR paper).
+
+Every loss is a pure function ``f(batch, nets, cfg) -> (loss, info)``. A batch holds tensors
+
+* ``obs (B, D)``, ``next_obs (B, D)``: encoded observations (one-hot for Discrete spaces),
+* ``act (B,)`` int64, ``reward (B,)``, ``terminated (B,)`` float 0/1,
+* for STAR also ``qhat (B, A)`` (the graph's conservative Q-hat of ``s``) and ``mask (B, A)``
+  bool (the in-sample action set dA(s) of ``s``).
+
+Policy regulariser (L_reg of Eq. (12)): with pi_theta = softmax over dA(s) of Q_theta(s, .) and
+pi-hat = softmax over dA(s) of Q-hat(s, .) / temperature, L_reg = KL(pi_theta || pi-hat), the
+same direction as Eq. (10) (the learned policy is pulled towards the conservative reference and
+is penalised for mass where pi-hat has little; mode-seeking). Only Q_theta receives gradients.
+
+Example:
+    >>> import torch
+    >>> nets = QNets.build(obs_dim=4, num_actions=3, hidden_sizes=(16,), seed=0)
+    >>> batch = {"obs": torch.zeros(2, 4), "act": torch.tensor([0, 2]),
+    ...          "reward": torch.ones(2), "next_obs": torch.zeros(2, 4),
+    ...          "terminated": torch.tensor([0.0, 1.0]), "qhat": torch.zeros(2, 3),
+    ...          "mask": torch.tensor([[True, False, False], [True, True, True]])}
+    >>> loss, info = regularized_td_loss(batch, nets, RegularizedTDConfig(eta=0.1))
+    >>> sorted(info)
+    ['q_mean', 'reg_loss', 'td_loss']
+"""
+
+from __future__ import annotations
+
+import copy
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import torch
+from torch import nn
+
+from pbrl_gym.errors import ConfigError
+
+__all__ = [
+    "QNetwork",
+    "ConvQNetwork",
+    "QNets",
+    "TDConfig",
+    "RegularizedTDConfig",
+    "td_loss",
+    "in_sample_kl",
+    "regularized_td_loss",
+]
+
+
+class QNetwork(nn.Module):
+    """ReLU MLP ``Q(s, .)``: ``(B, obs_dim) -> (B, num_actions)``.
+
+    Args:
+        obs_dim: Length of an encoded observation.
+        num_actions: Number of discrete actions.
+        hidden_sizes: Hidden layer widths.
+
+    Example:
+        >>> QNetwork(3, 2, (8,))(torch.zeros(5, 3)).shape
+        torch.Size([5, 2])
+    """
+
+    def __init__(self, obs_dim: int, num_actions: int, hidden_sizes: Sequence[int]) -> None:
+        super().__init__()
+        layers: list[nn.Module] = []
+        last = obs_dim
+        for width in hidden_sizes:
+            layers += [nn.Linear(last, width), nn.ReLU()]
+            last = width
+        layers.append(nn.Linear(last, num_actions))
+        self.net = nn.Sequential(*layers)
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        """``obs: (B, obs_dim)`` -> ``(B, num_actions)``."""
+        return self.net(obs)
+
+
+class ConvQNetwork(nn.Module):
+    """Small CNN ``Q(s, .)`` for ``(H, W, C)`` image observations passed flattened.
+
+    Two 3x3 same-padding convolutions (32, 64 channels) and a 256-unit hidden layer; the
+    input is the encoded observation ``(B, H * W * C)`` reshaped to ``(B, C, H, W)``.
+
+    Args:
+        image_shape: ``(H, W, C)`` of one observation.
+        num_actions: Number of discrete actions.
+
+    Example:
+        >>> ConvQNetwork((5, 5, 3), 8)(torch.zeros(2, 75)).shape
+        torch.Size([2, 8])
+    """
+
+    def __init__(self, image_shape: Sequence[int], num_actions: int) -> None:
+        super().__init__()
+        h, w, c = (int(x) for x in image_shape)
+        self.image_shape = (h, w, c)
+        self.net = nn.Sequential(
+            nn.Conv2d(c, 32, 3, padding=1),
+            nn.ReLU(),
+            nn.Conv2d(32, 64, 3, padding=1),
+            nn.ReLU(),
+            nn.Flatten(),
+            nn.Linear(64 * h * w, 256),
+            nn.ReLU(),
+            nn.Linear(256, num_actions),
+        )
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        """``obs: (B, H * W * C)`` -> ``(B, num_actions)``."""
+        x = obs.reshape(obs.shape[0], *self.image_shape).permute(0, 3, 1, 2)
+        return self.net(x)
+
+
+@dataclass
+class QNets:
+    """The online network Q_theta and its target copy.
+
+    Example:
+        >>> nets = QNets.build(2, 3, (8,), seed=0)
+        >>> nets.q(torch.zeros(1, 2)).shape
+        torch.Size([1, 3])
+    """
+
+    q: nn.Module
+    target: nn.Module
+
+    @classmethod
+    def build(
+        cls,
+        obs_dim: int,
+        num_actions: int,
+        hidden_sizes: Sequence[int],
+        seed: int,
+        image_shape: Sequence[int] | None = None,
+    ) -> QNets:
+        """Fresh networks, initialised from ``seed`` (the global torch RNG is left untouched).
+
+        Args:
+            obs_dim: Length of an encoded observation.
+            num_actions: Number of discrete actions.
+            hidden_sizes: Hidden widths of the MLP (unused by the CNN).
+            seed: Initialisation seed.
+            image_shape: ``(H, W, C)`` to build a :class:`ConvQNetwork` instead of an MLP.
+        """
+        with torch.random.fork_rng(devices=[]):
+            torch.manual_seed(seed)
+            if image_shape is None:
+                q: nn.Module = QNetwork(obs_dim, num_actions, hidden_sizes)
+            else:
+                q = ConvQNetwork(image_shape, num_actions)
+        target = copy.deepcopy(q)
+        for p in target.parameters():
+            p.requires_grad_(False)
+        return cls(q, target)
+
+
+@dataclass(frozen=True)
+class TDConfig:
+    """Settings of the one-step TD loss."""
+
+    gamma: float = 0.99
+    """Discount factor (Table 8a: 0.99)."""
+
+    def __post_init__(self) -> None:
+        if not 0.0 <= self.gamma < 1.0:
+            raise ConfigError(f"TDConfig: expected 0 <= gamma < 1, got {self.gamma}.")
+
+
+@dataclass(frozen=True)
+class RegularizedTDConfig(TDConfig):
+    """Settings of the regularised loss of Eq. (12)."""
+
+    eta: float = 0.1
+    """Weight of L_reg (Table 8b: 0.1)."""
+    temperature: float = 1.0
+    """Temperature of the reference policy pi-hat = softmax(Q-hat / temperature) over dA(s)."""
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.eta < 0:
+            raise ConfigError(f"RegularizedTDConfig: expected eta >= 0, got {self.eta}.")
+        if self.temperature <= 0:
+            raise ConfigError(
+                f"RegularizedTDConfig: expected temperature > 0, got {self.temperature}."
+            )
+
+
+def td_loss(
+    batch: dict[str, torch.Tensor], nets: QNets, cfg: TDConfig
+) -> tuple[torch.Tensor, dict[str, float]]:
+    """DQN's squared TD error, the first term of Eq. (12).
+
+    ``y = r + gamma * (1 - terminated) * max_a' Q_target(s', a')``; terminal transitions do not
+    bootstrap, truncated ones do.
+
+    Returns:
+        Scalar loss and ``{"td_loss", "q_mean"}``.
+    """
+    return _td_from(nets.q(batch["obs"]), batch, nets, cfg)
+
+
+def _td_from(
+    q_all: torch.Tensor, batch: dict[str, torch.Tensor], nets: QNets, cfg: TDConfig
+) -> tuple[torch.Tensor, dict[str, float]]:
+    q = q_all.gather(1, batch["act"].long()[:, None]).squeeze(1)
+    with torch.no_grad():
+        next_v = nets.target(batch["next_obs"]).max(dim=1).values
+        y = batch["reward"] + cfg.gamma * (1.0 - batch["terminated"]) * next_v
+    loss = ((q - y) ** 2).mean()
+    return loss, {"td_loss": float(loss.detach()), "q_mean": float(q.detach().mean())}
+
+
+def in_sample_kl(
+    q_theta: torch.Tensor, q_hat: torch.Tensor, mask: torch.Tensor, temperature: float = 1.0
+) -> torch.Tensor:
+    """KL(pi_theta || pi-hat) of the two Boltzmann policies restricted to dA(s).
+
+    Args:
+        q_theta: ``(B, A)`` Q_theta(s, .) (gradients flow through it).
+        q_hat: ``(B, A)`` conservative Q-hat(s, .) (treated as a constant).
+        mask: ``(B, A)`` bool, the in-sample actions dA(s); every row needs one True entry.
+        temperature: Temperature of pi-hat.
+
+    Returns:
+        ``(B,)`` non-negative divergences; 0 where ``|dA(s)| == 1``.
+
+    Example:
+        >>> q = torch.tensor([[0.0, 5.0, 9.0]])
+        >>> m = torch.tensor([[True, True, False]])
+        >>> float(in_sample_kl(q, q, m)) < 1e-6
+        True
+    """
+    neg = torch.finfo(q_theta.dtype).min
+    log_pi = torch.log_softmax(q_theta.masked_fill(~mask, neg), dim=1)
+    log_ref = torch.log_softmax((q_hat.detach() / temperature).masked_fill(~mask, neg), dim=1)
+    terms = torch.where(mask, log_pi.exp() * (log_pi - log_ref), torch.zeros_like(log_pi))
+    return terms.sum(dim=1)
+
+
+def regularized_td_loss(
+    batch: dict[str, torch.Tensor], nets: QNets, cfg: RegularizedTDConfig
+) -> tuple[torch.Tensor, dict[str, float]]:
+    """Eq. (12): ``E[(Q_theta(s, a) - y)^2] + eta * E[KL(pi_theta || pi-hat)]`` over dA(s).
+
+    Returns:
+        Scalar loss and ``{"td_loss", "reg_loss", "q_mean"}``.
+    """
+    q_all = nets.q(batch["obs"])
+    td, info = _td_from(q_all, batch, nets, cfg)
+    reg = in_sample_kl(q_all, batch["qhat"], batch["mask"], cfg.temperature)
+    reg = reg.mean()
+    info["reg_loss"] = float(reg.detach())
+    return td + cfg.eta * reg, info

@@ -1,0 +1,621 @@
+"""Discrete-action agents: STAR (graph Q-hat + regularised DQN), discrete PEBBLE, true-reward DQN.
+
+All three share one loop (PEBBLE's schedule, Algorithm 1 of the STAR paper) and one replay
+memory, the :class:`agents.graph_q.TransitionGraph`:
+
+1. ``seed_steps`` uniformly random actions;
+2. ``pretrain_steps`` of unsupervised pre-training: the DQN learns from the particle-based
+   state-entropy reward (:mod:`agents.discrete_explore`) instead of the stored reward;
+3. at ``learn_start = seed_steps + pretrain_steps`` the Q-network is reset, the first feedback
+   round runs (``env.request_feedback``) and every stored reward is relabelled;
+4. every ``feedback_every`` steps after that another round, until the env's label budget is spent.
+
+Relabelling is hooked to ``PreferenceEnv.on_reward_update``, so labels given by hand
+(``give_feedback`` + ``train_reward``) relabel the memory too.
+
+* ``star-discrete`` (:class:`STARDQN`): from ``learn_start`` on, Q-hat is backed up by Eq. (11)
+  (the finished episode in reverse order at every episode end, plus ``graph_batch_size``
+  transitions of the backward sweep per gradient step) and Q_theta minimises Eq. (12).
+* ``pebble-discrete`` (:class:`PEBBLEDQN`): the same without Q-hat and L_reg.
+* ``dqn-true`` (:class:`TrueRewardDQN`): DQN on the env's true reward, no pre-training.
+
+Actions follow an epsilon-greedy policy whose epsilon decays linearly from ``eps_start`` to
+``eps_end`` over ``eps_decay_steps`` env steps.
+
+Example:
+    >>> import gymnasium as gym
+    >>> from pbrl_gym import PreferenceEnv, ScriptedTeacher
+    >>> env = PreferenceEnv(gym.make("pbrl/Sokoban-Push-5x5-1-v0"), segment_length=10,
+    ...                     teacher=ScriptedTeacher(), max_feedback=20, reward_updates=5, seed=0)
+    >>> cfg = DiscreteAgentConfig(dqn=DQNConfig(hidden_sizes=(32,), batch_size=32),
+    ...                           seed_steps=50, pretrain_steps=50, feedback_every=100)
+    >>> agent = STARDQN(env, cfg, seed=0)
+    >>> agent.learn(300).num_steps, env.num_queries
+    (300, 20)
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from dataclasses import asdict, dataclass, field, fields, replace
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import torch
+
+from agents.discrete_explore import StateEntropyReward
+from agents.discrete_losses import (
+    QNets,
+    RegularizedTDConfig,
+    TDConfig,
+    in_sample_kl,
+    regularized_td_loss,
+    td_loss,
+)
+from agents.graph_q import GraphQConfig, TransitionGraph
+from agents.registry import register
+from pbrl_gym.errors import ConfigError, SpaceError
+from pbrl_gym.spaces import FeatureEncoder
+
+__all__ = [
+    "DQNConfig",
+    "DiscreteAgentConfig",
+    "DiscreteAgent",
+    "STARDQN",
+    "PEBBLEDQN",
+    "TrueRewardDQN",
+    "td_loss",
+    "regularized_td_loss",
+    "in_sample_kl",
+]
+
+CHECKPOINT_FORMAT = 1
+
+
+@dataclass(frozen=True)
+class DQNConfig:
+    """DQN hyper-parameters (CPU-sized defaults; the paper's are in the field docs)."""
+
+    gamma: float = 0.99
+    """Discount (Table 8a: 0.99)."""
+    lr: float = 1e-3
+    """Adam learning rate (Table 8b: 3e-4, for 1e6-step runs)."""
+    batch_size: int = 256
+    """Transitions per gradient step (Table 8a: 1024)."""
+    hidden_sizes: tuple[int, ...] = (256, 256)
+    """Hidden widths of Q_theta (Table 8a: 1024, 1024)."""
+    tau: float = 0.01
+    """Polyak rate of the target network (Table 8a: 0.005, for 1e6-step runs)."""
+    target_update_every: int = 1
+    """Gradient steps between target updates (Table 8a: 2)."""
+    grad_clip: float = 10.0
+    """Max gradient norm."""
+    eps_start: float = 1.0
+    """Initial epsilon of the epsilon-greedy policy."""
+    eps_end: float = 0.05
+    """Final epsilon (also used by ``predict(deterministic=False)``)."""
+    eps_decay_steps: int = 20_000
+    """Env steps over which epsilon decays linearly."""
+    train_every: int = 1
+    """Env steps per gradient step."""
+    network: str = "mlp"
+    """``"mlp"`` on the flattened observation, or ``"cnn"`` for ``(H, W, C)`` Box observations
+    such as Sokoban's image (about 10x slower per update on a CPU)."""
+
+    def __post_init__(self) -> None:
+        TDConfig(self.gamma)
+        for name in ("batch_size", "target_update_every", "eps_decay_steps", "train_every"):
+            if getattr(self, name) < 1:
+                raise ConfigError(f"DQNConfig.{name}={getattr(self, name)}: expected >= 1.")
+        if not (0.0 <= self.eps_end <= self.eps_start <= 1.0):
+            raise ConfigError(
+                f"DQNConfig: expected 0 <= eps_end <= eps_start <= 1, got "
+                f"eps_start={self.eps_start}, eps_end={self.eps_end}."
+            )
+        if self.network not in ("mlp", "cnn"):
+            raise ConfigError(f"DQNConfig.network={self.network!r}: expected 'mlp' or 'cnn'.")
+        if not 0.0 < self.tau <= 1.0 or self.lr <= 0:
+            raise ConfigError(
+                f"DQNConfig: expected 0 < tau <= 1 and lr > 0, got {self.tau}, {self.lr}."
+            )
+
+
+@dataclass(frozen=True)
+class DiscreteAgentConfig:
+    """Everything a discrete agent needs besides the environment."""
+
+    dqn: DQNConfig = field(default_factory=DQNConfig)
+    """DQN hyper-parameters."""
+    eta: float = 0.1
+    """STAR's regulariser weight in Eq. (12) (Table 8b: 0.1); 0 turns STAR into PEBBLE."""
+    temperature: float = 1.0
+    """Temperature of STAR's reference policy softmax(Q-hat / temperature) over dA(s)."""
+    graph_batch_size: int = 32
+    """Transitions of the backward Q-hat sweep per gradient step (Table 8b: 32)."""
+    learned_reward: bool = True
+    """Learn from preferences (needs a PreferenceEnv with a teacher); False: true reward."""
+    buffer_size: int = 1_000_000
+    """Replay (graph) capacity in transitions (Table 8b: 1e6)."""
+    seed_steps: int = 1000
+    """Initial uniformly random steps; gradient steps start after them."""
+    pretrain_steps: int = 9000
+    """State-entropy pre-training steps after the seed steps (0 disables)."""
+    feedback_every: int = 5000
+    """Env steps between feedback rounds after the first (Table 8b: 5000)."""
+    queries_per_feedback: int | None = None
+    """Pairs per round; None uses the env's ``queries_per_feedback``."""
+    reset_q: bool = True
+    """Re-initialise Q_theta when reward learning starts (PEBBLE's critic reset)."""
+    knn_k: int = 5
+    """Neighbour rank of the state-entropy reward."""
+    entropy_particles: int = 2048
+    """Stored observations (drawn at random) the kNN entropy of a batch is measured against."""
+    log_every: int = 1000
+    """Env steps between ``"train"`` logger events."""
+
+    def __post_init__(self) -> None:
+        RegularizedTDConfig(self.dqn.gamma, self.eta, self.temperature)
+        for name in ("graph_batch_size", "buffer_size", "feedback_every", "knn_k", "log_every"):
+            if getattr(self, name) < 1:
+                raise ConfigError(
+                    f"DiscreteAgentConfig.{name}={getattr(self, name)}: expected >= 1."
+                )
+        for name in ("seed_steps", "pretrain_steps"):
+            if getattr(self, name) < 0:
+                raise ConfigError(
+                    f"DiscreteAgentConfig.{name}={getattr(self, name)}: expected >= 0."
+                )
+
+    @property
+    def learn_start(self) -> int:
+        """Step at which reward learning (and STAR's regularisation) starts."""
+        return self.seed_steps + (self.pretrain_steps if self.learned_reward else 0)
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain-dict form for checkpoints."""
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> DiscreteAgentConfig:
+        """Inverse of :meth:`to_dict`."""
+        return _from_dict(cls, d)
+
+
+def _from_dict(cls: type, d: dict[str, Any]) -> Any:
+    names = {f.name for f in fields(cls)}
+    kwargs = {}
+    for k, v in d.items():
+        if k not in names:
+            raise ConfigError(
+                f"{cls.__name__}: unknown field {k!r}; expected one of {sorted(names)}"
+            )
+        if k == "dqn" and isinstance(v, dict):
+            v = _from_dict(DQNConfig, v)
+        elif isinstance(v, list):
+            v = tuple(v)
+        kwargs[k] = v
+    return cls(**kwargs)
+
+
+def _image_shape(space: gym.Space, network: str, who: str) -> tuple[int, ...] | None:
+    is_image = isinstance(space, gym.spaces.Box) and len(space.shape) == 3
+    if network == "cnn" and not is_image:
+        raise SpaceError(
+            f"{who}: network='cnn' expects a Box observation space of shape (H, W, C), "
+            f"got {space}; use network='mlp'."
+        )
+    return tuple(space.shape) if network == "cnn" else None
+
+
+def _find_preference_env(env: gym.Env) -> Any | None:
+    e: Any = env
+    while e is not None:
+        if hasattr(type(e), "request_feedback"):
+            return e
+        e = getattr(e, "env", None)
+    return None
+
+
+class DiscreteAgent:
+    """DQN-based agent with PEBBLE's preference loop over a graph replay memory.
+
+    Args:
+        env: Any env with a Discrete action space and Box or Discrete observations; a
+            :class:`pbrl_gym.PreferenceEnv` with a teacher when ``config.learned_reward``.
+        config: Agent configuration; None uses :meth:`default_config`.
+        seed: Seeds networks, exploration and the first env reset.
+        device: Torch device of the networks.
+        env_spec: How to rebuild ``env`` (``agents.common.envs.make_env`` keyword arguments);
+            stored in checkpoints so ``agents.load(path)`` can work without an env.
+
+    Example:
+        >>> import gymnasium as gym
+        >>> cfg = DiscreteAgentConfig(dqn=DQNConfig(hidden_sizes=(16,), batch_size=16),
+        ...                           seed_steps=20)
+        >>> agent = TrueRewardDQN(gym.make("FrozenLake-v1"), cfg, seed=0).learn(50)
+        >>> int(agent.predict(0)) in range(4)
+        True
+    """
+
+    action_space_kinds = ("discrete",)
+    regularized = False
+
+    def __init__(
+        self,
+        env: gym.Env,
+        config: DiscreteAgentConfig | None = None,
+        *,
+        seed: int = 0,
+        device: str | torch.device = "cpu",
+        env_spec: dict[str, Any] | None = None,
+    ) -> None:
+        self.cfg = config or self.default_config()
+        self.seed, self.device, self.env_spec = int(seed), torch.device(device), env_spec
+        self.env = env
+        name = type(self).__name__
+        if not isinstance(env.action_space, gym.spaces.Discrete):
+            raise SpaceError(
+                f"{name}: expected a Discrete action space, got {env.action_space}; "
+                "continuous-action agents are 'star', 'pebble', 'sac-true', 'td3-true'."
+            )
+        obs_space = env.observation_space
+        if not isinstance(obs_space, gym.spaces.Box | gym.spaces.Discrete):
+            raise SpaceError(
+                f"{name}: expected a Box or Discrete observation space, got {obs_space}; "
+                "flatten Dict observations with gymnasium.wrappers.FlattenObservation."
+            )
+        self.pref_env = _find_preference_env(env)
+        if self.cfg.learned_reward and self.pref_env is None:
+            raise ConfigError(
+                f"{name} learns from preferences: expected a pbrl_gym.PreferenceEnv (with a "
+                f"teacher), got {type(env).__name__}. Wrap the env or use learned_reward=False."
+            )
+        self.num_actions = int(env.action_space.n)
+        self._act_start = int(env.action_space.start)
+        self.encoder = FeatureEncoder(obs_space, gym.spaces.Discrete(self.num_actions))
+        obs_dtype = np.int64 if isinstance(obs_space, gym.spaces.Discrete) else obs_space.dtype
+        self.memory = TransitionGraph(
+            tuple(obs_space.shape or ()),
+            obs_dtype,
+            self.num_actions,
+            GraphQConfig(self.cfg.buffer_size, self.cfg.dqn.gamma, self.cfg.graph_batch_size),
+        )
+        self._image_shape = _image_shape(obs_space, self.cfg.dqn.network, name)
+        self.nets = self._build_nets(self.seed)
+        self.nets.q.to(self.device)
+        self.nets.target.to(self.device)
+        self.optimizer = torch.optim.Adam(self.nets.q.parameters(), lr=self.cfg.dqn.lr)
+        self.loss_cfg = RegularizedTDConfig(self.cfg.dqn.gamma, self.cfg.eta, self.cfg.temperature)
+        self.entropy = StateEntropyReward(self.cfg.knn_k)
+        self.rng = np.random.default_rng(self.seed)
+        self.num_steps = 0
+        self.num_episodes = 0
+        self.num_updates = 0
+        self.reward_learning_started = False
+        self.timing = {"graph_s": 0.0, "relabel_s": 0.0, "learn_s": 0.0}
+        self._obs: Any = None
+        self._reset_seed: int | None = self.seed
+        self._ep = {"return_learned": 0.0, "return_true": 0.0, "length": 0}
+        self._train_info: dict[str, list[float]] = {}
+        if self.pref_env is not None and self.cfg.learned_reward:
+            self.pref_env.on_reward_update(self._on_reward_update)
+
+    @classmethod
+    def default_config(cls) -> DiscreteAgentConfig:
+        """The configuration used when none is given."""
+        return DiscreteAgentConfig()
+
+    @property
+    def uses_graph_q(self) -> bool:
+        """Whether Q-hat is maintained and Eq. (12)'s regulariser is active."""
+        return self.regularized and self.cfg.eta > 0
+
+    # ------------------------------------------------------------------ acting
+    def _epsilon(self) -> float:
+        c = self.cfg.dqn
+        frac = min(1.0, self.num_steps / c.eps_decay_steps)
+        return c.eps_start + frac * (c.eps_end - c.eps_start)
+
+    def _encode(self, obs: Any) -> torch.Tensor:
+        return torch.from_numpy(self.encoder.encode_obs(obs)).to(self.device)
+
+    def predict(self, obs: Any, deterministic: bool = True) -> Any:
+        """Greedy (or ``eps_end``-greedy) action for one observation or a batch.
+
+        Args:
+            obs: One observation of the env's observation space, or a batch of them.
+            deterministic: Greedy if True, else epsilon-greedy with ``eps_end``.
+
+        Returns:
+            An ``np.int64`` action, or ``(B,)`` int64 actions for a batch.
+        """
+        arr = np.asarray(obs)
+        shape = self.env.observation_space.shape or ()
+        single = arr.shape == tuple(shape)
+        batch = arr[None] if single else arr
+        with torch.no_grad():
+            act = self.nets.q(self._encode(batch)).argmax(dim=1).cpu().numpy()
+        if not deterministic:
+            explore = self.rng.random(act.shape[0]) < self.cfg.dqn.eps_end
+            act = np.where(explore, self.rng.integers(0, self.num_actions, act.shape[0]), act)
+        act = act.astype(np.int64) + self._act_start
+        return act[0] if single else act
+
+    # ------------------------------------------------------------------ training
+    def learn(self, total_steps: int, logger: Any = None, progress: Any = None) -> DiscreteAgent:
+        """Train until ``num_steps == total_steps`` (a resumed agent trains the remainder).
+
+        Args:
+            total_steps: Env-step count to reach.
+            logger: ``logger(event, step, info)`` for ``"episode"``, ``"train"`` and
+                ``"feedback"`` events.
+            progress: Optional object with ``update(n)`` (e.g. a tqdm bar).
+
+        Returns:
+            ``self``.
+        """
+        cfg, env = self.cfg, self.env
+        log = logger or (lambda *_: None)
+        start = time.perf_counter()
+        while self.num_steps < total_steps:
+            t = self.num_steps
+            if cfg.learned_reward:
+                self._maybe_feedback(t, log)
+            if self._obs is None:
+                self._obs, _ = env.reset(seed=self._reset_seed)
+                self._reset_seed = None
+            if t < cfg.seed_steps or self.rng.random() < self._epsilon():
+                a = int(self.rng.integers(self.num_actions))
+            else:
+                a = int(self.predict(self._obs)) - self._act_start
+            next_obs, r, terminated, truncated, info = env.step(a + self._act_start)
+            true_r = float(info.get("true_reward", r))
+            stored = float(r) if cfg.learned_reward else true_r
+            self.memory.add(self._obs, a, stored, next_obs, terminated=bool(terminated))
+            self._ep["return_learned"] += float(r)
+            self._ep["return_true"] += true_r
+            self._ep["length"] += 1
+            self._obs = next_obs
+            self.num_steps += 1
+            if terminated or truncated:
+                self._end_episode(info, bool(terminated), log)
+            if self.num_steps > cfg.seed_steps and self.num_steps % cfg.dqn.train_every == 0:
+                self._update()
+            if self.num_steps % cfg.log_every == 0 and self._train_info:
+                log(
+                    "train",
+                    self.num_steps,
+                    {k: float(np.mean(v)) for k, v in self._train_info.items()},
+                )
+                self._train_info = {}
+            if progress is not None:
+                progress.update(1)
+        self.timing["learn_s"] += time.perf_counter() - start
+        return self
+
+    def _end_episode(self, info: dict[str, Any], terminated: bool, log: Any) -> None:
+        if self.uses_graph_q and self.reward_learning_started:
+            t0 = time.perf_counter()
+            self.memory.update_recent(int(self._ep["length"]))
+            self.timing["graph_s"] += time.perf_counter() - t0
+        self.num_episodes += 1
+        ep = {k: float(v) for k, v in self._ep.items()}
+        success = info.get("is_success", info.get("success"))
+        if success is not None:
+            ep["success"] = float(success)
+        ep["terminated"] = float(terminated)
+        log("episode", self.num_steps, ep)
+        self._ep = {"return_learned": 0.0, "return_true": 0.0, "length": 0}
+        self._obs = None
+
+    def _maybe_feedback(self, t: int, log: Any) -> None:
+        start = self.cfg.learn_start
+        if t < start:
+            return
+        if not self.reward_learning_started:
+            self.reward_learning_started = True
+            if self.cfg.reset_q and self.cfg.pretrain_steps > 0:
+                self._reset_q()
+        elif (t - start) % self.cfg.feedback_every != 0:
+            return
+        info = self.pref_env.request_feedback(self.cfg.queries_per_feedback)
+        if info is None:
+            return
+        out = {k: float(v) for k, v in info.items() if np.isscalar(v)}
+        out.update(
+            labels=float(self.pref_env.num_feedback), queries=float(self.pref_env.num_queries)
+        )
+        log("feedback", t, out)
+
+    def _build_nets(self, seed: int) -> QNets:
+        return QNets.build(
+            self.encoder.obs_dim,
+            self.num_actions,
+            self.cfg.dqn.hidden_sizes,
+            seed,
+            self._image_shape,
+        )
+
+    def _reset_q(self) -> None:
+        fresh = self._build_nets(self.seed + 1)
+        self.nets.q.load_state_dict(fresh.q.state_dict())
+        self.nets.target.load_state_dict(fresh.q.state_dict())
+        self.optimizer = torch.optim.Adam(self.nets.q.parameters(), lr=self.cfg.dqn.lr)
+
+    def _on_reward_update(self, info: dict[str, float]) -> None:
+        self.relabel()
+
+    def relabel(self) -> dict[str, float]:
+        """Overwrite every stored r-hat(s, a) with the current reward model's prediction."""
+        model = self.pref_env.reward_model
+        out = self.memory.relabel(lambda o, a: model.relabel(o, a + self._act_start))
+        self.timing["relabel_s"] += out["graph/relabel_s"]
+        return out
+
+    def _batch(self) -> dict[str, torch.Tensor]:
+        b = self.memory.sample(self.cfg.dqn.batch_size, self.rng)
+        dev = self.device
+        out = {
+            "obs": self._encode(b["obs"]),
+            "next_obs": self._encode(b["next_obs"]),
+            "act": torch.from_numpy(b["act"]).to(dev),
+            "reward": torch.from_numpy(b["reward"]).to(dev),
+            "terminated": torch.from_numpy(b["terminated"].astype(np.float32)).to(dev),
+            "qhat": torch.from_numpy(b["qhat"]).to(dev),
+            "mask": torch.from_numpy(b["mask"]).to(dev),
+        }
+        return out
+
+    def _update(self) -> None:
+        batch = self._batch()
+        if self.cfg.learned_reward and not self.reward_learning_started:
+            if self.cfg.pretrain_steps > 0:
+                n = len(self.memory)
+                idx = self.rng.integers(0, n, size=min(n, self.cfg.entropy_particles))
+                particles = self._encode(self.memory.obs[self.memory.src[idx]])
+                batch["reward"] = self.entropy(batch["next_obs"], particles)
+            loss, info = td_loss(batch, self.nets, self.loss_cfg)
+        elif self.uses_graph_q:
+            t0 = time.perf_counter()
+            info = self.memory.update(self.cfg.graph_batch_size)
+            self.timing["graph_s"] += time.perf_counter() - t0
+            loss, more = regularized_td_loss(batch, self.nets, self.loss_cfg)
+            info.update(more)
+        else:
+            loss, info = td_loss(batch, self.nets, self.loss_cfg)
+        self.optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(self.nets.q.parameters(), self.cfg.dqn.grad_clip)
+        self.optimizer.step()
+        self.num_updates += 1
+        if self.num_updates % self.cfg.dqn.target_update_every == 0:
+            with torch.no_grad():
+                for t, s in zip(
+                    self.nets.target.parameters(), self.nets.q.parameters(), strict=True
+                ):
+                    t.lerp_(s, self.cfg.dqn.tau)
+        info["epsilon"] = self._epsilon()
+        for k, v in info.items():
+            self._train_info.setdefault(k, []).append(float(v))
+
+    # ------------------------------------------------------------------ checkpoints
+    def state_dict(self) -> dict[str, Any]:
+        """Checkpoint: config, networks, optimiser, graph memory, counters, RNG and the env's
+        preference state (reward model, labelled pairs, counters)."""
+        return {
+            "algo": type(self).algo,  # type: ignore[attr-defined]
+            "format": CHECKPOINT_FORMAT,
+            "config": self.cfg.to_dict(),
+            "seed": self.seed,
+            "env_spec": self.env_spec,
+            "q": self.nets.q.state_dict(),
+            "q_target": self.nets.target.state_dict(),
+            "optimizer": self.optimizer.state_dict(),
+            "memory": self.memory.state_dict(),
+            "entropy_rms": self.entropy.state_dict(),
+            "rng": self.rng.bit_generator.state,
+            "num_steps": self.num_steps,
+            "num_episodes": self.num_episodes,
+            "num_updates": self.num_updates,
+            "reward_learning_started": self.reward_learning_started,
+            "preference": None if self.pref_env is None else self.pref_env.state_dict(),
+        }
+
+    def save(self, path: str | os.PathLike[str]) -> None:
+        """Write the checkpoint to ``path`` (``torch.save``); reload with ``agents.load``."""
+        tmp = os.fspath(path) + ".tmp"
+        torch.save(self.state_dict(), tmp)
+        os.replace(tmp, path)
+
+    def load_state_dict(self, d: dict[str, Any]) -> None:
+        """Restore :meth:`state_dict` into an agent built with the same config and env."""
+        self.nets.q.load_state_dict(d["q"])
+        self.nets.target.load_state_dict(d["q_target"])
+        self.optimizer.load_state_dict(d["optimizer"])
+        self.memory.load_state_dict(d["memory"])
+        self.entropy.load_state_dict(d["entropy_rms"])
+        self.rng.bit_generator.state = d["rng"]
+        self.num_steps, self.num_episodes = int(d["num_steps"]), int(d["num_episodes"])
+        self.num_updates = int(d["num_updates"])
+        self.reward_learning_started = bool(d["reward_learning_started"])
+        if self.pref_env is not None and d["preference"] is not None:
+            self.pref_env.load_state_dict(d["preference"])
+        # A resumed run starts a new episode, seeded from the episode count (reproducible).
+        self._obs = None
+        self._reset_seed = self.seed + 1 + self.num_episodes
+
+    @classmethod
+    def from_checkpoint(
+        cls, checkpoint: dict[str, Any], env: gym.Env | None = None, device: str | None = None
+    ) -> DiscreteAgent:
+        """Rebuild an agent from :meth:`state_dict` output (used by ``agents.load``)."""
+        if env is None:
+            spec = checkpoint.get("env_spec")
+            if spec is None:
+                raise ConfigError(
+                    f"{cls.__name__}.from_checkpoint: the checkpoint records no env_spec; "
+                    "pass env=... (built like the one the agent was trained on)."
+                )
+            from agents.common.envs import make_env
+
+            env = make_env(**spec)
+        agent = cls(
+            env,
+            DiscreteAgentConfig.from_dict(checkpoint["config"]),
+            seed=int(checkpoint["seed"]),
+            device=device or "cpu",
+            env_spec=checkpoint.get("env_spec"),
+        )
+        agent.load_state_dict(checkpoint)
+        return agent
+
+
+@register("star-discrete")
+class STARDQN(DiscreteAgent):
+    """STAR for Discrete actions: graph Q-hat (Eq. (11)) and regularised DQN (Eq. (12)).
+
+    Example:
+        >>> import gymnasium as gym
+        >>> from pbrl_gym import PreferenceEnv, ScriptedTeacher
+        >>> env = PreferenceEnv(gym.make("CliffWalking-v1"), segment_length=5,
+        ...                     teacher=ScriptedTeacher(), max_feedback=10, reward_updates=2)
+        >>> agent = STARDQN(env, DiscreteAgentConfig(seed_steps=20, pretrain_steps=20,
+        ...                 dqn=DQNConfig(hidden_sizes=(16,), batch_size=8)))
+        >>> agent.learn(60).num_steps
+        60
+    """
+
+    regularized = True
+
+
+@register("pebble-discrete")
+class PEBBLEDQN(DiscreteAgent):
+    """Discrete PEBBLE: DQN on the learned reward with pre-training, sampling and relabelling.
+
+    Example:
+        >>> PEBBLEDQN.algo
+        'pebble-discrete'
+    """
+
+
+@register("dqn-true")
+class TrueRewardDQN(DiscreteAgent):
+    """DQN on the true reward (the reference of the discrete experiments).
+
+    Example:
+        >>> TrueRewardDQN.default_config().learned_reward
+        False
+    """
+
+    def __init__(self, env: gym.Env, config: DiscreteAgentConfig | None = None, **kwargs: Any):
+        config = config or self.default_config()
+        if config.learned_reward:
+            config = replace(config, learned_reward=False)
+        super().__init__(env, config, **kwargs)
+
+    @classmethod
+    def default_config(cls) -> DiscreteAgentConfig:
+        """The true-reward reference does no pre-training."""
+        return DiscreteAgentConfig(learned_reward=False, pretrain_steps=0)

@@ -1,0 +1,248 @@
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+
+import pbrl_gym
+from agents import registry
+from agents.discrete_losses import (
+    QNets,
+    RegularizedTDConfig,
+    TDConfig,
+    in_sample_kl,
+    regularized_td_loss,
+    td_loss,
+)
+from agents.dqn import PEBBLEDQN, STARDQN, DiscreteAgentConfig, DQNConfig, TrueRewardDQN
+from pbrl_gym.errors import ConfigError, SpaceError
+
+TINY = DQNConfig(hidden_sizes=(32,), batch_size=32)
+
+
+@pytest.fixture(autouse=True)
+def _one_torch_thread():
+    """Tiny networks run fastest on one thread (and do not oversubscribe shared CPUs)."""
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
+
+
+def _batch(B=4, D=3, A=3, seed=0):
+    g = torch.Generator().manual_seed(seed)
+    mask = torch.rand(B, A, generator=g) < 0.6
+    act = torch.randint(0, A, (B,), generator=g)
+    mask[torch.arange(B), act] = True
+    return {
+        "obs": torch.randn(B, D, generator=g),
+        "next_obs": torch.randn(B, D, generator=g),
+        "act": act,
+        "reward": torch.randn(B, generator=g),
+        "terminated": torch.tensor([0.0, 1.0] * (B // 2)),
+        "qhat": torch.randn(B, A, generator=g),
+        "mask": mask,
+    }
+
+
+def test_td_loss_target_bootstraps_only_non_terminal():
+    nets = QNets.build(3, 3, (8,), seed=0)
+    batch = _batch()
+    loss, info = td_loss(batch, nets, TDConfig(gamma=0.5))
+    with torch.no_grad():
+        q = nets.q(batch["obs"])[torch.arange(4), batch["act"]]
+        v = nets.target(batch["next_obs"]).max(1).values
+        y = batch["reward"] + 0.5 * (1 - batch["terminated"]) * v
+    assert float(loss.detach()) == pytest.approx(float(((q - y) ** 2).mean()), rel=1e-6)
+    assert info["q_mean"] == pytest.approx(float(q.mean()), rel=1e-6)
+    loss.backward()
+    assert all(p.grad is None for p in nets.target.parameters())
+    assert any(p.grad is not None for p in nets.q.parameters())
+
+
+def test_in_sample_kl_matches_definition_and_direction():
+    q = torch.tensor([[1.0, 2.0, 30.0]])
+    qh = torch.tensor([[0.0, 3.0, -50.0]])
+    mask = torch.tensor([[True, True, False]])
+    p = torch.softmax(torch.tensor([1.0, 2.0]), 0)
+    r = torch.softmax(torch.tensor([0.0, 3.0]) / 2.0, 0)
+    expected = float((p * (p.log() - r.log())).sum())  # KL(pi_theta || pi_hat)
+    reverse = float((r * (r.log() - p.log())).sum())
+    got = float(in_sample_kl(q, qh, mask, temperature=2.0))
+    assert got == pytest.approx(expected, rel=1e-5)
+    assert abs(got - reverse) > 1e-3
+    # values outside dA(s) are ignored, a single in-sample action gives 0
+    q2 = q.clone()
+    q2[0, 2] = -1000.0
+    assert float(in_sample_kl(q2, qh, mask, 2.0)) == pytest.approx(expected, rel=1e-5)
+    one = torch.tensor([[False, True, False]])
+    assert float(in_sample_kl(q, qh, one)) == pytest.approx(0.0, abs=1e-7)
+
+
+def test_regularized_loss_is_td_plus_eta_kl_and_eta_zero_is_dqn():
+    nets = QNets.build(3, 3, (8,), seed=1)
+    batch = _batch(seed=1)
+    td, _ = td_loss(batch, nets, TDConfig(0.9))
+    kl = in_sample_kl(nets.q(batch["obs"]), batch["qhat"], batch["mask"]).mean()
+    reg, info = regularized_td_loss(batch, nets, RegularizedTDConfig(0.9, eta=0.7))
+    assert float(reg.detach()) == pytest.approx(float((td + 0.7 * kl).detach()), rel=1e-5)
+    assert info["reg_loss"] == pytest.approx(float(kl), rel=1e-5)
+    zero, _ = regularized_td_loss(batch, nets, RegularizedTDConfig(0.9, eta=0.0))
+    assert float(zero) == pytest.approx(float(td), rel=1e-6)
+
+
+def test_minimising_the_regulariser_pulls_pi_theta_to_pi_hat():
+    nets = QNets.build(3, 3, (16,), seed=2)
+    batch = _batch(B=8, seed=2)
+    opt = torch.optim.Adam(nets.q.parameters(), lr=1e-2)
+    for _ in range(400):
+        kl = in_sample_kl(nets.q(batch["obs"]), batch["qhat"], batch["mask"]).mean()
+        opt.zero_grad()
+        kl.backward()
+        opt.step()
+    assert float(kl) < 1e-3
+    m = batch["mask"]
+    neg = torch.finfo(torch.float32).min
+    pi = torch.softmax(nets.q(batch["obs"]).masked_fill(~m, neg), 1)
+    ref = torch.softmax(batch["qhat"].masked_fill(~m, neg), 1)
+    np.testing.assert_allclose(pi.detach().numpy(), ref.numpy(), atol=0.03)
+
+
+def test_config_errors():
+    with pytest.raises(ConfigError, match="eta >= 0"):
+        RegularizedTDConfig(eta=-1.0)
+    with pytest.raises(ConfigError, match="eps_end <= eps_start"):
+        DQNConfig(eps_start=0.1, eps_end=0.5)
+    with pytest.raises(ConfigError, match="network='rnn'|expected 'mlp' or 'cnn'"):
+        DQNConfig(network="rnn")
+    with pytest.raises(ConfigError, match="feedback_every=0: expected >= 1"):
+        DiscreteAgentConfig(feedback_every=0)
+
+
+def test_agents_check_spaces_and_preference_env():
+    with pytest.raises(SpaceError, match="expected a Discrete action space"):
+        TrueRewardDQN(gym.make("Pendulum-v1"))
+    with pytest.raises(ConfigError, match="expected a pbrl_gym.PreferenceEnv"):
+        STARDQN(gym.make("FrozenLake-v1"))
+    with pytest.raises(SpaceError, match=r"network='cnn' expects .* \(H, W, C\)"):
+        TrueRewardDQN(gym.make("FrozenLake-v1"), DiscreteAgentConfig(dqn=DQNConfig(network="cnn")))
+
+
+def test_registered_for_discrete_action_spaces():
+    assert {"star-discrete", "pebble-discrete", "dqn-true"} <= set(registry.algos_for("discrete"))
+    assert registry.get("star-discrete") is STARDQN
+    assert registry.get("pebble-discrete") is PEBBLEDQN
+
+
+def _pref_env(env_id="pbrl/Sokoban-Push-5x5-1-v0", labels=20, seed=0):
+    return pbrl_gym.PreferenceEnv(
+        gym.make(env_id),
+        segment_length=10,
+        teacher=pbrl_gym.ScriptedTeacher(),
+        queries_per_feedback=10,
+        max_feedback=labels,
+        reward_updates=5,
+        seed=seed,
+    )
+
+
+def _star_cfg(**kw):
+    base = dict(dqn=TINY, seed_steps=100, pretrain_steps=100, feedback_every=100, log_every=50)
+    base.update(kw)
+    return DiscreteAgentConfig(**base)
+
+
+def test_star_relabels_graph_on_every_reward_update_and_backs_up_q_hat():
+    env = _pref_env()
+    events = []
+    agent = STARDQN(env, _star_cfg(), seed=0)
+    agent.learn(400, logger=lambda ev, step, info: events.append((ev, step, info)))
+    assert env.num_queries == 20
+    feedback = [e for e in events if e[0] == "feedback"]
+    assert [e[1] for e in feedback] == [200, 300]
+    # every stored reward is r-hat(s, a) of the current reward model
+    batch = agent.memory.sample(256, np.random.default_rng(0))
+    expected = env.reward_model.relabel(batch["obs"], batch["act"])
+    np.testing.assert_allclose(batch["reward"], expected, rtol=1e-4, atol=1e-5)
+    assert np.abs(agent.memory.q).sum() > 0  # Eq. (11) ran
+    train = [e[2] for e in events if e[0] == "train" and e[1] > 200]
+    assert train and all("reg_loss" in t for t in train)
+    # labels given by hand also relabel the memory
+    agent.memory.reward[:] = 123.0
+    env.give_feedback(env.query(2), [0.0, 1.0])
+    env.train_reward()
+    assert not np.any(agent.memory.reward[agent.memory.mask] == 123.0)
+
+
+def test_pebble_has_no_regulariser_and_true_dqn_uses_true_reward():
+    env = _pref_env()
+    events = []
+    PEBBLEDQN(env, _star_cfg(), seed=0).learn(
+        300, logger=lambda ev, step, info: events.append((ev, info))
+    )
+    assert not any("reg_loss" in i for ev, i in events if ev == "train")
+    env = _pref_env()
+    agent = TrueRewardDQN(env, DiscreteAgentConfig(dqn=TINY, seed_steps=50), seed=0)
+    agent.learn(300)
+    assert env.num_queries == 0
+    b = agent.memory.sample(256, np.random.default_rng(0))
+    allowed = np.array([-0.1, 0.9, 10.9, -1.1], np.float32)
+    assert np.isclose(b["reward"][:, None], allowed[None]).any(axis=1).all()
+
+
+def test_save_load_resume_keeps_counts_and_does_not_relabel_twice(tmp_path):
+    env = _pref_env(labels=30)
+    agent = STARDQN(env, _star_cfg(), seed=3)
+    agent.learn(350)
+    assert env.num_queries == 20
+    path = tmp_path / "checkpoint.pt"
+    agent.save(path)
+    env2 = _pref_env(labels=30, seed=9)
+    loaded = registry.load(path, env=env2)
+    assert isinstance(loaded, STARDQN)
+    assert loaded.num_steps == 350 and env2.num_queries == 20 and env2.num_feedback == 20
+    obs = np.stack([env2.reset(seed=s)[0] for s in range(8)])
+    np.testing.assert_array_equal(loaded.predict(obs), agent.predict(obs))
+    assert loaded.memory.num_edges == agent.memory.num_edges
+    loaded.learn(420)  # one more round is due at step 400
+    assert loaded.num_steps == 420 and env2.num_queries == 30
+
+
+def test_same_seed_same_agent():
+    def run():
+        agent = TrueRewardDQN(
+            gym.make("FrozenLake-v1"), DiscreteAgentConfig(dqn=TINY, seed_steps=50), seed=5
+        )
+        agent.learn(300)
+        with torch.no_grad():
+            return agent.nets.q(agent._encode(np.arange(16))).numpy()
+
+    np.testing.assert_array_equal(run(), run())
+
+
+def test_true_reward_dqn_learns_deterministic_frozen_lake():
+    env = gym.make("FrozenLake-v1", is_slippery=False)
+    cfg = DiscreteAgentConfig(
+        dqn=DQNConfig(hidden_sizes=(64, 64), batch_size=64, eps_decay_steps=2500), seed_steps=500
+    )
+    agent = TrueRewardDQN(env, cfg, seed=0).learn(5000)
+    obs, _ = env.reset(seed=0)
+    total, done = 0.0, False
+    while not done:
+        obs, r, terminated, truncated, _ = env.step(agent.predict(obs))
+        total, done = total + r, terminated or truncated
+    assert total == 1.0  # the greedy policy reaches the goal (a random one almost never does)
+
+
+def test_state_entropy_reward_is_larger_for_isolated_states():
+    from agents.discrete_explore import StateEntropyReward
+
+    reward = StateEntropyReward(k=2)
+    crowd = torch.zeros(20, 3)
+    queries = torch.tensor([[0.0, 0.0, 0.0], [5.0, 0.0, 0.0]])
+    r = reward(queries, torch.cat([crowd, queries[1:]]))
+    assert r[1] > r[0] and float(r[0]) == 0.0
+    other = StateEntropyReward(k=2)
+    other.load_state_dict(reward.state_dict())
+    assert other.state_dict() == reward.state_dict()

@@ -1,0 +1,434 @@
+"""The off-policy training loop shared by STAR, PEBBLE and the true-reward references.
+
+Schedule of :meth:`OffPolicyAgent.learn` (PEBBLE's, which STAR keeps; Algorithm 1):
+
+1. ``seed_steps`` uniformly random actions;
+2. ``pretrain_steps`` of unsupervised pre-training: the backbone learns from the particle-based
+   state-entropy reward (:mod:`agents.common.entropy`) instead of the stored reward;
+3. at ``learn_start = seed_steps + pretrain_steps`` the critic is reset, the first feedback
+   round runs (``env.request_feedback``) and the whole replay buffer is relabelled;
+4. every ``feedback_every`` steps after that another round, each followed by relabelling,
+   until the env's label budget is spent. STAR also trains its conservative critic and
+   regularises the actor from ``learn_start`` on.
+
+Agents that learn from the true reward (``learned_reward=False``) skip 2-4.
+
+Example:
+    >>> import gymnasium as gym
+    >>> from agents.pebble import PEBBLE
+    >>> from agents.base import AgentConfig
+    >>> from pbrl_gym import PreferenceEnv, ScriptedTeacher
+    >>> env = PreferenceEnv(gym.make("Pendulum-v1"), segment_length=10, teacher=ScriptedTeacher(),
+    ...                     max_feedback=20, reward_updates=5, seed=0)
+    >>> cfg = AgentConfig(backbone="sac").scaled(
+    ...     (32,), 32, seed_steps=50, pretrain_steps=50, feedback_every=100)
+    >>> agent = PEBBLE(env, cfg, seed=0)
+    >>> agent.learn(300).num_steps, env.num_queries
+    (300, 20)
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, fields, is_dataclass, replace
+from typing import Any, Literal
+
+import gymnasium as gym
+import numpy as np
+import torch
+
+from agents.common.entropy import StateEntropyReward
+from agents.common.replay import ReplayBuffer
+from agents.conservative import ConservativeCritic, STARConfig
+from agents.sac import SAC, SACConfig
+from agents.td3 import TD3, TD3Config
+from pbrl_gym.errors import ConfigError, SpaceError
+
+__all__ = ["AgentConfig", "OffPolicyAgent", "Logger", "find_preference_env"]
+
+# logger(event, step, info): event is "episode", "train", "feedback" or "eval".
+Logger = Callable[[str, int, dict[str, float]], None]
+
+CHECKPOINT_FORMAT = 1
+
+
+@dataclass(frozen=True)
+class AgentConfig:
+    """Everything an off-policy agent needs besides the environment."""
+
+    backbone: Literal["td3", "sac"] = "td3"
+    """Actor-critic backbone."""
+    td3: TD3Config = TD3Config()
+    """TD3 hyper-parameters (used when ``backbone == "td3"``)."""
+    sac: SACConfig = SACConfig()
+    """SAC hyper-parameters (used when ``backbone == "sac"``)."""
+    star: STARConfig | None = None
+    """STAR's conservative critic and policy regulariser; None (or eta = 0) disables them."""
+    learned_reward: bool = True
+    """Learn from preferences (the env must be a PreferenceEnv with a teacher); False trains on
+    the true reward (``info["true_reward"]`` of a PreferenceEnv, else the env's reward)."""
+    buffer_size: int = 1_000_000
+    """Replay capacity."""
+    seed_steps: int = 1000
+    """Initial uniformly random steps; gradient updates start after them."""
+    pretrain_steps: int = 9000
+    """Unsupervised state-entropy pre-training steps after the seed steps (0 disables)."""
+    feedback_every: int = 5000
+    """Env steps between feedback rounds after the first (K in Algorithm 1)."""
+    queries_per_feedback: int | None = None
+    """Pairs per feedback round; None uses the env's ``queries_per_feedback``."""
+    reset_critic: bool = True
+    """Re-initialise the critic when reward learning starts (PEBBLE)."""
+    knn_k: int = 5
+    """Neighbour rank of the state-entropy reward."""
+    log_every: int = 1000
+    """Env steps between ``"train"`` logger events (averaged update info)."""
+
+    def __post_init__(self) -> None:
+        if self.backbone not in ("td3", "sac"):
+            raise ConfigError(f"AgentConfig.backbone={self.backbone!r}: expected 'td3' or 'sac'.")
+        for name in ("buffer_size", "feedback_every", "knn_k", "log_every"):
+            if getattr(self, name) < 1:
+                raise ConfigError(f"AgentConfig.{name}={getattr(self, name)}: expected >= 1.")
+        for name in ("seed_steps", "pretrain_steps"):
+            if getattr(self, name) < 0:
+                raise ConfigError(f"AgentConfig.{name}={getattr(self, name)}: expected >= 0.")
+
+    @property
+    def learn_start(self) -> int:
+        """Step at which reward learning (and STAR's regularisation) starts."""
+        return self.seed_steps + (self.pretrain_steps if self.learned_reward else 0)
+
+    @property
+    def policy_regularization(self) -> bool:
+        return self.star is not None and self.star.eta > 0
+
+    def paper_scale(self) -> AgentConfig:
+        """The paper's GPU sizes (2x1024 networks, batch 1024) for every component."""
+        return replace(
+            self,
+            td3=self.td3.paper_scale(),
+            sac=self.sac.paper_scale(),
+            star=None if self.star is None else self.star.paper_scale(),
+        )
+
+    def scaled(
+        self, hidden_sizes: tuple[int, ...], batch_size: int, **overrides: Any
+    ) -> AgentConfig:
+        """Every network resized to ``hidden_sizes`` and batch ``batch_size``, plus overrides."""
+        size = {"hidden_sizes": tuple(hidden_sizes), "batch_size": batch_size}
+        star = None if self.star is None else replace(self.star, **size)
+        return replace(
+            self, td3=replace(self.td3, **size), sac=replace(self.sac, **size), star=star,
+            **overrides,
+        )  # fmt: skip
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> AgentConfig:
+        """Inverse of :meth:`to_dict` (tuples restored, unknown keys rejected)."""
+        return _from_dict(cls, d)
+
+
+def _from_dict(cls: type, d: dict[str, Any]) -> Any:
+    kwargs = {}
+    names = {f.name: f for f in fields(cls)}
+    for k, v in d.items():
+        if k not in names:
+            raise ConfigError(f"{cls.__name__}: unknown field {k!r}; expected one of {list(names)}")
+        default = getattr(cls, k, None) if k not in ("star",) else STARConfig()
+        if isinstance(v, dict) and is_dataclass(default):
+            v = _from_dict(type(default), v)
+        elif isinstance(v, list):
+            v = tuple(v)
+        kwargs[k] = v
+    return cls(**kwargs)
+
+
+def find_preference_env(env: gym.Env) -> Any | None:
+    """The first wrapper in ``env``'s chain with ``request_feedback`` (a PreferenceEnv), or None."""
+    e: Any = env
+    while e is not None:
+        if hasattr(type(e), "request_feedback"):
+            return e
+        e = getattr(e, "env", None)
+    return None
+
+
+class OffPolicyAgent:
+    """Off-policy agent (TD3 or SAC backbone, optional STAR regularisation) with PEBBLE's loop.
+
+    Args:
+        env: A Box-observation, Box-action env; a :class:`pbrl_gym.PreferenceEnv` with a teacher
+            when ``config.learned_reward`` (flatten Dict observations *below* the PreferenceEnv
+            with ``gymnasium.wrappers.FlattenObservation``).
+        config: Agent configuration; None uses :meth:`default_config`.
+        seed: Seeds networks, noise, random actions and the first env reset.
+        device: Torch device of the networks.
+        env_spec: How to rebuild ``env`` (``agents.common.envs.make_env`` keyword arguments);
+            stored in checkpoints so ``agents.load(path)`` can work without an env.
+    """
+
+    action_space_kinds = ("box",)
+
+    def __init__(
+        self,
+        env: gym.Env,
+        config: AgentConfig | None = None,
+        *,
+        seed: int = 0,
+        device: str | torch.device = "cpu",
+        env_spec: dict[str, Any] | None = None,
+    ) -> None:
+        self.cfg = config or self.default_config()
+        self.seed, self.device, self.env_spec = int(seed), torch.device(device), env_spec
+        self.env = env
+        if not isinstance(env.observation_space, gym.spaces.Box):
+            raise SpaceError(
+                f"{type(self).__name__}: expected a Box observation space, got "
+                f"{env.observation_space}; wrap the base env in "
+                "gymnasium.wrappers.FlattenObservation (below the PreferenceEnv)."
+            )
+        if not isinstance(env.action_space, gym.spaces.Box):
+            raise SpaceError(
+                f"{type(self).__name__}: expected a Box action space, got {env.action_space}; "
+                "Discrete-action agents are in agents.graph_q / agents.dqn."
+            )
+        self.pref_env = find_preference_env(env)
+        if self.cfg.learned_reward and self.pref_env is None:
+            raise ConfigError(
+                f"{type(self).__name__} learns from preferences: expected a "
+                "pbrl_gym.PreferenceEnv (with a teacher), got "
+                f"{type(env).__name__}. Wrap the env or use learned_reward=False."
+            )
+        self.obs_dim = int(np.prod(env.observation_space.shape))
+        self.act_dim = int(np.prod(env.action_space.shape))
+        low, high = (
+            env.action_space.low.astype(np.float64),
+            env.action_space.high.astype(np.float64),
+        )
+        self._act_low, self._act_scale = low, (high - low) / 2.0
+        if self.cfg.backbone == "td3":
+            self.backbone: TD3 | SAC = TD3(self.obs_dim, self.act_dim, self.cfg.td3, seed, device)
+        else:
+            self.backbone = SAC(self.obs_dim, self.act_dim, self.cfg.sac, seed, device)
+        gamma = self.backbone.cfg.gamma
+        self.conservative = (
+            ConservativeCritic(self.obs_dim, self.act_dim, self.cfg.star, gamma, seed, device)
+            if self.cfg.policy_regularization
+            else None
+        )
+        self.replay = ReplayBuffer(self.obs_dim, self.act_dim, self.cfg.buffer_size)
+        self.entropy = StateEntropyReward(self.cfg.knn_k)
+        self.rng = np.random.default_rng(seed)
+        self.num_steps = 0
+        self.num_episodes = 0
+        self.reward_learning_started = False
+        self._obs: np.ndarray | None = None
+        self._reset_seed: int | None = self.seed
+        self._ep = {"return_learned": 0.0, "return_true": 0.0, "length": 0}
+        self._train_info: dict[str, list[float]] = {}
+
+    @classmethod
+    def default_config(cls) -> AgentConfig:
+        """The configuration used when none is given."""
+        return AgentConfig()
+
+    # ------------------------------------------------------------------ actions
+    def to_env_action(self, a: np.ndarray) -> np.ndarray:
+        """Map ``[-1, 1]`` actions to the env's bounds."""
+        return (self._act_low + (np.asarray(a, np.float64) + 1.0) * self._act_scale).astype(
+            self.env.action_space.dtype
+        )
+
+    def from_env_action(self, a: np.ndarray) -> np.ndarray:
+        """Map env actions to ``[-1, 1]``."""
+        return ((np.asarray(a, np.float64) - self._act_low) / self._act_scale - 1.0).astype(
+            np.float32
+        )
+
+    def predict(self, obs: np.ndarray, deterministic: bool = True) -> np.ndarray:
+        """Env action for ``obs (obs_dim,)`` or a batch ``(B, obs_dim)``."""
+        o = np.asarray(obs, np.float32)
+        return self.to_env_action(self.backbone.act(o, deterministic=deterministic))
+
+    # ------------------------------------------------------------------ training
+    def learn(
+        self, total_steps: int, logger: Logger | None = None, progress: Any = None
+    ) -> OffPolicyAgent:
+        """Train until ``num_steps == total_steps`` (a resumed agent trains the remainder).
+
+        Args:
+            total_steps: Env-step count to reach.
+            logger: Receives ``(event, step, info)`` for episodes, updates, feedback rounds.
+            progress: Optional object with ``update(n)`` (e.g. a tqdm bar), advanced per step.
+
+        Returns:
+            ``self``.
+        """
+        cfg, env = self.cfg, self.env
+        log = logger or (lambda *_: None)
+        while self.num_steps < total_steps:
+            t = self.num_steps
+            if self.cfg.learned_reward:
+                self._maybe_feedback(t, log)
+            if self._obs is None:
+                obs, _ = env.reset(seed=self._reset_seed)
+                self._reset_seed = None
+                self._obs = np.asarray(obs, np.float32).reshape(-1)
+                self.replay.end_episode()
+            if t < cfg.seed_steps:
+                a = self.rng.uniform(-1.0, 1.0, self.act_dim).astype(np.float32)
+            else:
+                a = self.backbone.act(self._obs)
+            next_obs, r, terminated, truncated, info = env.step(self.to_env_action(a))
+            next_obs = np.asarray(next_obs, np.float32).reshape(-1)
+            true_r = float(info.get("true_reward", r))
+            stored = float(r) if cfg.learned_reward else true_r
+            self.replay.add(
+                self._obs, a, stored, next_obs, terminated=terminated, truncated=truncated,
+                true_reward=true_r,
+            )  # fmt: skip
+            self._ep["return_learned"] += float(r)
+            self._ep["return_true"] += true_r
+            self._ep["length"] += 1
+            self._obs = next_obs
+            self.num_steps += 1
+            if terminated or truncated:
+                self.num_episodes += 1
+                ep = dict(self._ep)
+                if "success" in info:
+                    ep["success"] = float(info["success"])
+                log("episode", self.num_steps, {k: float(v) for k, v in ep.items()})
+                self._ep = {"return_learned": 0.0, "return_true": 0.0, "length": 0}
+                self._obs = None
+            if self.num_steps > cfg.seed_steps:
+                self._update()
+            if self.num_steps % cfg.log_every == 0 and self._train_info:
+                log(
+                    "train",
+                    self.num_steps,
+                    {k: float(np.mean(v)) for k, v in self._train_info.items()},
+                )
+                self._train_info = {}
+            if progress is not None:
+                progress.update(1)
+        return self
+
+    def _maybe_feedback(self, t: int, log: Logger) -> None:
+        start = self.cfg.learn_start
+        if t < start:
+            return
+        if not self.reward_learning_started:
+            self.reward_learning_started = True
+            if self.cfg.reset_critic and self.cfg.pretrain_steps > 0:
+                self.backbone.reset_critic()
+        elif (t - start) % self.cfg.feedback_every != 0:
+            return
+        info = self.pref_env.request_feedback(self.cfg.queries_per_feedback)
+        if info is None:
+            return
+        self.relabel()
+        out = {k: float(v) for k, v in info.items() if np.isscalar(v)}
+        out.update(
+            labels=float(self.pref_env.num_feedback), queries=float(self.pref_env.num_queries)
+        )
+        log("feedback", t, out)
+
+    def relabel(self) -> None:
+        """Overwrite every stored reward with the current reward model's prediction."""
+        model = self.pref_env.reward_model
+        self.replay.relabel(lambda o, a: model.relabel(o, self.to_env_action(a)), chunk=65536)
+
+    def _update(self) -> None:
+        batch = self.replay.sample(self.backbone.cfg.batch_size, self.rng, self.device)
+        regularizer = None
+        info: dict[str, float] = {}
+        if self.cfg.learned_reward and not self.reward_learning_started:
+            if self.cfg.pretrain_steps > 0:
+                particles = torch.from_numpy(self.replay.obs[: self.replay.size]).to(self.device)
+                batch["reward"] = self.entropy(batch["next_obs"], particles)
+        elif self.conservative is not None:
+            star_cfg = self.conservative.cfg
+            if self.num_steps % star_cfg.update_every == 0:
+                xi_batch = batch
+                if star_cfg.batch_size != self.backbone.cfg.batch_size:
+                    xi_batch = self.replay.sample(star_cfg.batch_size, self.rng, self.device)
+                info.update(self.conservative.update(xi_batch))
+            sigma = getattr(self.backbone, "policy_std", None)
+            regularizer = self.conservative.regularizer(self.backbone.kind, sigma)
+        info.update(self.backbone.update(batch, regularizer))
+        for k, v in info.items():
+            self._train_info.setdefault(k, []).append(v)
+
+    # ------------------------------------------------------------------ checkpoints
+    def state_dict(self) -> dict[str, Any]:
+        """Agent checkpoint: config, networks, replay, counters, RNG and the env's preference
+        state (reward model, labelled pairs, counters)."""
+        return {
+            "algo": type(self).algo,  # type: ignore[attr-defined]
+            "format": CHECKPOINT_FORMAT,
+            "config": self.cfg.to_dict(),
+            "seed": self.seed,
+            "env_spec": self.env_spec,
+            "backbone": self.backbone.state_dict(),
+            "conservative": None if self.conservative is None else self.conservative.state_dict(),
+            "replay": self.replay.state_dict(),
+            "entropy_rms": self.entropy.rms.state_dict(),
+            "rng": self.rng.bit_generator.state,
+            "num_steps": self.num_steps,
+            "num_episodes": self.num_episodes,
+            "reward_learning_started": self.reward_learning_started,
+            "preference": None if self.pref_env is None else self.pref_env.state_dict(),
+        }
+
+    def save(self, path: str | os.PathLike[str]) -> None:
+        """Write the checkpoint to ``path`` (``torch.save``); reload with ``agents.load``."""
+        tmp = os.fspath(path) + ".tmp"
+        torch.save(self.state_dict(), tmp)
+        os.replace(tmp, path)
+
+    def load_state_dict(self, d: dict[str, Any]) -> None:
+        """Restore :meth:`state_dict` into an agent built with the same config and env."""
+        self.backbone.load_state_dict(d["backbone"])
+        if self.conservative is not None and d["conservative"] is not None:
+            self.conservative.load_state_dict(d["conservative"])
+        self.replay.load_state_dict(d["replay"])
+        self.entropy.rms.load_state_dict(d["entropy_rms"])
+        self.rng.bit_generator.state = d["rng"]
+        self.num_steps, self.num_episodes = int(d["num_steps"]), int(d["num_episodes"])
+        self.reward_learning_started = bool(d["reward_learning_started"])
+        if self.pref_env is not None and d["preference"] is not None:
+            self.pref_env.load_state_dict(d["preference"])
+        # An env cannot be checkpointed mid-episode: a resumed run starts a new episode, seeded
+        # from the episode count so that resuming is reproducible.
+        self._obs = None
+        self._reset_seed = self.seed + 1 + self.num_episodes
+
+    @classmethod
+    def from_checkpoint(
+        cls, checkpoint: dict[str, Any], env: gym.Env | None = None, device: str | None = None
+    ) -> OffPolicyAgent:
+        """Rebuild an agent from :meth:`state_dict` output (used by ``agents.load``)."""
+        if env is None:
+            spec = checkpoint.get("env_spec")
+            if spec is None:
+                raise ConfigError(
+                    f"{cls.__name__}.from_checkpoint: the checkpoint records no env_spec; "
+                    "pass env=... (built like the one the agent was trained on)."
+                )
+            from agents.common.envs import make_env
+
+            env = make_env(**spec)
+        agent = cls(
+            env,
+            AgentConfig.from_dict(checkpoint["config"]),
+            seed=int(checkpoint["seed"]),
+            device=device or "cpu",
+            env_spec=checkpoint.get("env_spec"),
+        )
+        agent.load_state_dict(checkpoint)
+        return agent

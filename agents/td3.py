@@ -1,0 +1,252 @@
+"""TD3 (Fujimoto et al. 2018): the default backbone of STAR (Sec. 3.2 of the STAR paper).
+
+The losses are pure functions ``f(batch, nets, cfg) -> (loss, info)``; :class:`TD3` only holds
+networks, optimisers and counters. Actions live in the normalised box ``[-1, 1]^act_dim``.
+
+Example:
+    >>> import numpy as np, torch
+    >>> td3 = TD3(obs_dim=3, act_dim=1, config=TD3Config(hidden_sizes=(32, 32)), seed=0)
+    >>> td3.act(np.zeros(3, np.float32), deterministic=True).shape
+    (1,)
+"""
+
+from __future__ import annotations
+
+import copy
+from collections.abc import Callable
+from dataclasses import dataclass, replace
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+
+from agents.common.networks import DeterministicActor, TwinQ, seeded_init
+from agents.common.targets import polyak_update, td_target
+from pbrl_gym.errors import ConfigError
+
+__all__ = ["TD3Config", "TD3Nets", "TD3", "critic_loss", "actor_loss"]
+
+# A policy regulariser maps (obs, policy outputs) to (loss, info); STAR supplies one.
+Regularizer = Callable[[torch.Tensor, dict[str, torch.Tensor]], tuple[torch.Tensor, dict]]
+
+
+@dataclass(frozen=True)
+class TD3Config:
+    """Hyper-parameters of TD3."""
+
+    hidden_sizes: tuple[int, ...] = (256, 256)
+    """Hidden widths of actor and critics (CPU size; :meth:`paper_scale` gives 2x1024)."""
+    batch_size: int = 256
+    """Transitions per gradient step (the paper uses 1024)."""
+    lr: float = 3e-4
+    """Adam learning rate of actor and critics."""
+    gamma: float = 0.99
+    """Discount factor."""
+    tau: float = 0.005
+    """Polyak rate of the target networks."""
+    policy_noise: float = 0.2
+    """Std of the target-policy smoothing noise (normalised action units)."""
+    noise_clip: float = 0.5
+    """Clip of the target-policy smoothing noise."""
+    exploration_noise: float = 0.1
+    """Std of the Gaussian exploration noise; also the std of STAR's Gaussian policy view."""
+    policy_delay: int = 2
+    """Critic updates per actor and target update."""
+
+    def __post_init__(self) -> None:
+        for name in ("batch_size", "policy_delay"):
+            if getattr(self, name) < 1:
+                raise ConfigError(f"TD3Config.{name}={getattr(self, name)}: expected >= 1.")
+        if not 0.0 < self.gamma <= 1.0 or not 0.0 < self.tau <= 1.0:
+            raise ConfigError(
+                f"TD3Config: expected 0 < gamma <= 1 and 0 < tau <= 1; got gamma={self.gamma}, "
+                f"tau={self.tau}."
+            )
+        if self.exploration_noise <= 0.0:
+            raise ConfigError(
+                f"TD3Config.exploration_noise={self.exploration_noise}: expected > 0 (STAR's "
+                "KL regulariser treats the policy as a Gaussian with this std)."
+            )
+
+    def paper_scale(self) -> TD3Config:
+        """The paper's GPU size: 2x1024 hidden units, batch 1024."""
+        return replace(self, hidden_sizes=(1024, 1024), batch_size=1024)
+
+
+@dataclass
+class TD3Nets:
+    """Online and target networks of TD3."""
+
+    actor: DeterministicActor
+    critic: TwinQ
+    actor_target: DeterministicActor
+    critic_target: TwinQ
+
+
+def critic_loss(
+    batch: dict[str, torch.Tensor], nets: TD3Nets, cfg: TD3Config, generator: torch.Generator
+) -> tuple[torch.Tensor, dict[str, float]]:
+    """Clipped double-Q TD loss, Eq. (4) of the STAR paper.
+
+    ``y = r + gamma (1 - terminated) min_j Q_target_j(s', clip(pi_target(s') + eps))``.
+
+    Args:
+        batch: ``obs (B, obs_dim)``, ``act (B, act_dim)``, ``reward (B,)``, ``next_obs``,
+            ``terminated (B,)``.
+        nets: The TD3 networks.
+        cfg: Hyper-parameters.
+        generator: Source of the smoothing noise.
+    """
+    with torch.no_grad():
+        next_a = nets.actor_target(batch["next_obs"])
+        noise = torch.randn(next_a.shape, generator=generator, device=next_a.device)
+        noise = (noise * cfg.policy_noise).clamp(-cfg.noise_clip, cfg.noise_clip)
+        next_a = (next_a + noise).clamp(-1.0, 1.0)
+        next_q = nets.critic_target.min(batch["next_obs"], next_a)
+        y = td_target(batch["reward"], next_q, batch["terminated"], cfg.gamma)
+    q = nets.critic(batch["obs"], batch["act"])  # (2, B)
+    loss = (q - y).pow(2).mean(dim=1).sum()
+    return loss, {
+        "critic_loss": loss.item(),
+        "q_mean": q.mean().item(),
+        "target_mean": y.mean().item(),
+    }
+
+
+def actor_loss(
+    batch: dict[str, torch.Tensor],
+    nets: TD3Nets,
+    cfg: TD3Config,
+    regularizer: Regularizer | None = None,
+) -> tuple[torch.Tensor, dict[str, float]]:
+    """Deterministic policy loss ``-min_j Q_j(s, pi(s))`` (Eq. (3)), plus an optional regulariser.
+
+    With STAR the regulariser adds ``eta * KL(pi || pi_hat)`` (Eq. (10)); see
+    :func:`agents.star.td3_policy_regularizer`.
+    """
+    mean = nets.actor(batch["obs"])
+    q = nets.critic.min(batch["obs"], mean)
+    loss = -q.mean()
+    info = {"actor_loss": loss.item()}
+    if regularizer is not None:
+        reg, reg_info = regularizer(batch["obs"], {"mean": mean})
+        loss = loss + reg
+        info.update(reg_info)
+    return loss, info
+
+
+class TD3:
+    """TD3 state: networks, optimisers, update counter.
+
+    Args:
+        obs_dim: Observation size.
+        act_dim: Action size.
+        config: Hyper-parameters.
+        seed: Seed of the exploration and smoothing noise.
+        device: Torch device.
+    """
+
+    kind = "td3"
+
+    def __init__(
+        self,
+        obs_dim: int,
+        act_dim: int,
+        config: TD3Config | None = None,
+        seed: int = 0,
+        device: str | torch.device = "cpu",
+    ) -> None:
+        self.cfg = config or TD3Config()
+        self.device = torch.device(device)
+        self.seed = seed
+        with seeded_init(seed):
+            actor = DeterministicActor(obs_dim, act_dim, self.cfg.hidden_sizes).to(self.device)
+            critic = TwinQ(obs_dim, act_dim, self.cfg.hidden_sizes).to(self.device)
+        self.nets = TD3Nets(actor, critic, copy.deepcopy(actor), copy.deepcopy(critic))
+        self.actor_opt = torch.optim.Adam(actor.parameters(), lr=self.cfg.lr)
+        self.critic_opt = torch.optim.Adam(critic.parameters(), lr=self.cfg.lr)
+        self.generator = torch.Generator(self.device).manual_seed(seed)
+        self.rng = np.random.default_rng(seed)
+        self.updates = 0
+        self.obs_dim, self.act_dim = obs_dim, act_dim
+
+    @property
+    def actor(self) -> nn.Module:
+        return self.nets.actor
+
+    @property
+    def policy_std(self) -> float:
+        """Std of the Gaussian policy view used by STAR's KL regulariser."""
+        return self.cfg.exploration_noise
+
+    @torch.no_grad()
+    def act(self, obs: np.ndarray, deterministic: bool = False) -> np.ndarray:
+        """Action in ``[-1, 1]^act_dim`` for ``obs (obs_dim,)`` or ``(B, obs_dim)``."""
+        o = torch.as_tensor(obs, dtype=torch.float32, device=self.device)
+        a = self.nets.actor(o).cpu().numpy()
+        if not deterministic:
+            a = a + self.rng.normal(0.0, self.cfg.exploration_noise, size=a.shape)
+        return np.clip(a, -1.0, 1.0).astype(np.float32)
+
+    @torch.no_grad()
+    def q_value(self, obs: torch.Tensor, act: torch.Tensor) -> torch.Tensor:
+        """``min_j Q_j(s, a)``, ``(B,)``."""
+        return self.nets.critic.min(obs, act)
+
+    @torch.no_grad()
+    def policy_action(self, obs: torch.Tensor) -> torch.Tensor:
+        """Deterministic ``pi(s)``, ``(B, act_dim)``."""
+        return self.nets.actor(obs)
+
+    def update(
+        self, batch: dict[str, torch.Tensor], regularizer: Regularizer | None = None
+    ) -> dict[str, float]:
+        """One critic step; every ``policy_delay`` steps an actor step and target update."""
+        loss, info = critic_loss(batch, self.nets, self.cfg, self.generator)
+        self.critic_opt.zero_grad(set_to_none=True)
+        loss.backward()
+        self.critic_opt.step()
+        self.updates += 1
+        if self.updates % self.cfg.policy_delay == 0:
+            a_loss, a_info = actor_loss(batch, self.nets, self.cfg, regularizer)
+            self.actor_opt.zero_grad(set_to_none=True)
+            a_loss.backward()
+            self.actor_opt.step()
+            polyak_update(self.nets.critic_target, self.nets.critic, self.cfg.tau)
+            polyak_update(self.nets.actor_target, self.nets.actor, self.cfg.tau)
+            info.update(a_info)
+        return info
+
+    def reset_critic(self) -> None:
+        """Re-initialise critics, their targets and optimiser (PEBBLE after pre-training)."""
+        with seeded_init(self.seed + 1 + self.updates):
+            critic = TwinQ(self.obs_dim, self.act_dim, self.cfg.hidden_sizes).to(self.device)
+        self.nets.critic, self.nets.critic_target = critic, copy.deepcopy(critic)
+        self.critic_opt = torch.optim.Adam(critic.parameters(), lr=self.cfg.lr)
+
+    def state_dict(self) -> dict[str, Any]:
+        n = self.nets
+        return {
+            "actor": n.actor.state_dict(),
+            "critic": n.critic.state_dict(),
+            "actor_target": n.actor_target.state_dict(),
+            "critic_target": n.critic_target.state_dict(),
+            "actor_opt": self.actor_opt.state_dict(),
+            "critic_opt": self.critic_opt.state_dict(),
+            "generator": self.generator.get_state(),
+            "rng": self.rng.bit_generator.state,
+            "updates": self.updates,
+        }
+
+    def load_state_dict(self, d: dict[str, Any]) -> None:
+        n = self.nets
+        n.actor.load_state_dict(d["actor"])
+        n.critic.load_state_dict(d["critic"])
+        n.actor_target.load_state_dict(d["actor_target"])
+        n.critic_target.load_state_dict(d["critic_target"])
+        self.actor_opt.load_state_dict(d["actor_opt"])
+        self.critic_opt.load_state_dict(d["critic_opt"])
+        self.generator.set_state(d["generator"])
+        self.rng.bit_generator.state = d["rng"]
+        self.updates = int(d["updates"])

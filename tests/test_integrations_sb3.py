@@ -1,0 +1,69 @@
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from stable_baselines3 import DQN, SAC
+
+from pbrl_gym import ConfigError, PreferenceEnv, ScriptedTeacher
+from pbrl_gym.integrations.sb3 import RelabelCallback, relabel_replay_buffer
+
+
+def test_sac_buffer_is_relabelled_after_each_reward_update():
+    env = PreferenceEnv(
+        gym.make("Pendulum-v1"),
+        segment_length=10,
+        teacher=ScriptedTeacher(),
+        feedback_every=150,
+        queries_per_feedback=5,
+        max_feedback=15,
+        reward_updates=5,
+        seed=0,
+    )
+    model = SAC(
+        "MlpPolicy",
+        env,
+        learning_starts=100,
+        train_freq=50,
+        gradient_steps=1,
+        batch_size=32,
+        seed=0,
+        policy_kwargs={"net_arch": [32, 32]},
+    )
+    cb = RelabelCallback()  # finds the PreferenceEnv itself
+    model.learn(500, callback=cb)
+    assert cb.num_relabels == 3 and env.num_feedback == 15
+    buf = model.replay_buffer
+    obs = buf.observations[: buf.pos, 0]
+    acts = model.policy.unscale_action(buf.actions[: buf.pos, 0])  # stored in [-1, 1]
+    expected = env.reward_model.predict(obs, acts)
+    np.testing.assert_allclose(buf.rewards[: buf.pos, 0], expected, atol=1e-5)
+
+
+def test_relabel_changes_stored_rewards_for_discrete_actions():
+    env = PreferenceEnv(
+        gym.make("CartPole-v1"),
+        segment_length=5,
+        teacher=ScriptedTeacher(),
+        reward_updates=5,
+        seed=0,
+    )
+    model = DQN("MlpPolicy", env, learning_starts=1000, seed=0)
+    model.learn(200)
+    before = model.replay_buffer.rewards[:200, 0].copy()
+    env.request_feedback(10)
+    relabel_replay_buffer(model, env)
+    after = model.replay_buffer.rewards[:200, 0]
+    assert not np.allclose(before, after)
+    buf = model.replay_buffer
+    np.testing.assert_allclose(
+        after,
+        env.reward_model.predict(buf.observations[:200, 0], buf.actions[:200, 0, 0]),
+        atol=1e-5,
+    )
+
+
+def test_callback_without_preference_env_fails_clearly():
+    model = SAC("MlpPolicy", gym.make("Pendulum-v1"), learning_starts=10, seed=0)
+    with pytest.raises(ConfigError, match="found no PreferenceEnv"):
+        model.learn(5, callback=RelabelCallback())

@@ -1,0 +1,92 @@
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.vector import AutoresetMode
+
+from pbrl_gym import ConfigError, PreferenceEnv, PreferenceVectorEnv, ScriptedTeacher
+
+
+def trained_state(seed=0):
+    env = PreferenceEnv(
+        gym.make("Pendulum-v1"),
+        segment_length=5,
+        reward_updates=5,
+        teacher=ScriptedTeacher(),
+        seed=seed,
+    )
+    env.reset(seed=0)
+    for _ in range(50):
+        env.step(env.action_space.sample())
+    env.request_feedback(10)
+    return env.state_dict()
+
+
+@pytest.mark.parametrize("mode", [AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP])
+def test_vector_rewards_equal_single_env_rewards(mode):
+    n, steps = 4, 230  # crosses Pendulum's 200-step time limit, so autoreset is exercised
+    state = trained_state()
+    venv = PreferenceVectorEnv(
+        gym.make_vec("Pendulum-v1", num_envs=n, vector_kwargs={"autoreset_mode": mode}),
+        segment_length=5,
+        seed=0,
+    )
+    venv.load_state_dict(state)
+    singles = [PreferenceEnv(gym.make("Pendulum-v1"), segment_length=5, seed=0) for _ in range(n)]
+    for s in singles:
+        s.load_state_dict(state)
+    rng = np.random.default_rng(0)
+    venv.reset(seed=list(range(n)))
+    for i, s in enumerate(singles):
+        s.reset(seed=i)
+    skip = np.zeros(n, bool)
+    for _ in range(steps):
+        actions = rng.uniform(-2, 2, (n, 1)).astype(np.float32)
+        _, rv, tv, trv, info = venv.step(actions)
+        for i, s in enumerate(singles):
+            if skip[i]:  # NEXT_STEP: this vector step only reset sub-env i
+                assert rv[i] == 0.0
+                s.reset()
+                continue
+            _, r, t, tr, si = s.step(actions[i])
+            assert rv[i] == pytest.approx(r, abs=1e-5)
+            assert info["true_reward"][i] == pytest.approx(si["true_reward"], abs=1e-5)
+            if (t or tr) and mode == AutoresetMode.SAME_STEP:
+                s.reset()
+        done = np.logical_or(tv, trv)
+        skip = done & ~skip if mode == AutoresetMode.NEXT_STEP else np.zeros(n, bool)
+    assert len(venv.session.segments) == sum(len(s.session.segments) for s in singles)
+
+
+def test_vector_segments_stay_within_one_sub_env():
+    venv = PreferenceVectorEnv(gym.make_vec("Pendulum-v1", num_envs=3), segment_length=6, seed=0)
+    venv.reset(seed=0)
+    for _ in range(40):
+        venv.step(venv.action_space.sample())
+    b = venv.query(50, sampler="uniform")
+    # Consecutive steps of one pendulum obey its dynamics: cos^2 + sin^2 = 1 and the angular
+    # velocity changes smoothly; mixing sub-envs would break the velocity continuity.
+    dv = np.abs(np.diff(b.obs0[:, :, 2], axis=1))
+    assert dv.max() < 2.0
+
+
+def test_vector_automatic_feedback_counts_env_steps():
+    venv = PreferenceVectorEnv(
+        gym.make_vec("Pendulum-v1", num_envs=4),
+        segment_length=5,
+        teacher=ScriptedTeacher(),
+        feedback_every=40,
+        queries_per_feedback=5,
+        reward_updates=2,
+        seed=0,
+    )
+    venv.reset(seed=0)
+    for _ in range(25):  # 100 env steps -> 2 rounds
+        venv.step(venv.action_space.sample())
+    assert venv.num_feedback == 10
+
+
+def test_vector_env_type_is_checked():
+    with pytest.raises(ConfigError, match="wraps a gymnasium.vector.VectorEnv"):
+        PreferenceVectorEnv(gym.make("Pendulum-v1"))

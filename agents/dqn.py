@@ -5,7 +5,7 @@ memory, the :class:`agents.graph_q.TransitionGraph`:
 
 1. ``seed_steps`` uniformly random actions;
 2. ``pretrain_steps`` of unsupervised pre-training: the DQN learns from the particle-based
-   state-entropy reward (:mod:`agents.discrete_explore`) instead of the stored reward;
+   state-entropy reward (:mod:`agents.common.entropy`) instead of the stored reward;
 3. at ``learn_start = seed_steps + pretrain_steps`` the Q-network is reset, the first feedback
    round runs (``env.request_feedback``) and every stored reward is relabelled;
 4. every ``feedback_every`` steps after that another round, until the env's label budget is spent.
@@ -45,7 +45,9 @@ import gymnasium as gym
 import numpy as np
 import torch
 
-from agents.discrete_explore import StateEntropyReward
+from agents.base import find_preference_env
+from agents.common.entropy import StateEntropyReward
+from agents.common.targets import polyak_update
 from agents.discrete_losses import (
     QNets,
     RegularizedTDConfig,
@@ -209,15 +211,6 @@ def _image_shape(space: gym.Space, network: str, who: str) -> tuple[int, ...] | 
     return tuple(space.shape) if network == "cnn" else None
 
 
-def _find_preference_env(env: gym.Env) -> Any | None:
-    e: Any = env
-    while e is not None:
-        if hasattr(type(e), "request_feedback"):
-            return e
-        e = getattr(e, "env", None)
-    return None
-
-
 class DiscreteAgent:
     """DQN-based agent with PEBBLE's preference loop over a graph replay memory.
 
@@ -266,7 +259,7 @@ class DiscreteAgent:
                 f"{name}: expected a Box or Discrete observation space, got {obs_space}; "
                 "flatten Dict observations with gymnasium.wrappers.FlattenObservation."
             )
-        self.pref_env = _find_preference_env(env)
+        self.pref_env = find_preference_env(env)
         if self.cfg.learned_reward and self.pref_env is None:
             raise ConfigError(
                 f"{name} learns from preferences: expected a pbrl_gym.PreferenceEnv (with a "
@@ -402,7 +395,7 @@ class DiscreteAgent:
             self.timing["graph_s"] += time.perf_counter() - t0
         self.num_episodes += 1
         ep = {k: float(v) for k, v in self._ep.items()}
-        success = info.get("is_success", info.get("success"))
+        success = info.get("success", info.get("is_success"))
         if success is not None:
             ep["success"] = float(success)
         ep["terminated"] = float(terminated)
@@ -491,11 +484,7 @@ class DiscreteAgent:
         self.optimizer.step()
         self.num_updates += 1
         if self.num_updates % self.cfg.dqn.target_update_every == 0:
-            with torch.no_grad():
-                for t, s in zip(
-                    self.nets.target.parameters(), self.nets.q.parameters(), strict=True
-                ):
-                    t.lerp_(s, self.cfg.dqn.tau)
+            polyak_update(self.nets.target, self.nets.q, self.cfg.dqn.tau)
         info["epsilon"] = self._epsilon()
         for k, v in info.items():
             self._train_info.setdefault(k, []).append(float(v))
@@ -514,7 +503,7 @@ class DiscreteAgent:
             "q_target": self.nets.target.state_dict(),
             "optimizer": self.optimizer.state_dict(),
             "memory": self.memory.state_dict(),
-            "entropy_rms": self.entropy.state_dict(),
+            "entropy_rms": self.entropy.rms.state_dict(),
             "rng": self.rng.bit_generator.state,
             "num_steps": self.num_steps,
             "num_episodes": self.num_episodes,
@@ -535,7 +524,7 @@ class DiscreteAgent:
         self.nets.target.load_state_dict(d["q_target"])
         self.optimizer.load_state_dict(d["optimizer"])
         self.memory.load_state_dict(d["memory"])
-        self.entropy.load_state_dict(d["entropy_rms"])
+        self.entropy.rms.load_state_dict(d["entropy_rms"])
         self.rng.bit_generator.state = d["rng"]
         self.num_steps, self.num_episodes = int(d["num_steps"]), int(d["num_episodes"])
         self.num_updates = int(d["num_updates"])

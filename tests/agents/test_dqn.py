@@ -87,9 +87,9 @@ def test_regularized_loss_is_td_plus_eta_kl_and_eta_zero_is_dqn():
     kl = in_sample_kl(nets.q(batch["obs"]), batch["qhat"], batch["mask"]).mean()
     reg, info = regularized_td_loss(batch, nets, RegularizedTDConfig(0.9, eta=0.7))
     assert float(reg.detach()) == pytest.approx(float((td + 0.7 * kl).detach()), rel=1e-5)
-    assert info["reg_loss"] == pytest.approx(float(kl), rel=1e-5)
+    assert info["reg_loss"] == pytest.approx(float(kl.detach()), rel=1e-5)
     zero, _ = regularized_td_loss(batch, nets, RegularizedTDConfig(0.9, eta=0.0))
-    assert float(zero) == pytest.approx(float(td), rel=1e-6)
+    assert float(zero.detach()) == pytest.approx(float(td.detach()), rel=1e-6)
 
 
 def test_minimising_the_regulariser_pulls_pi_theta_to_pi_hat():
@@ -233,16 +233,3 @@ def test_true_reward_dqn_learns_deterministic_frozen_lake():
         obs, r, terminated, truncated, _ = env.step(agent.predict(obs))
         total, done = total + r, terminated or truncated
     assert total == 1.0  # the greedy policy reaches the goal (a random one almost never does)
-
-
-def test_state_entropy_reward_is_larger_for_isolated_states():
-    from agents.discrete_explore import StateEntropyReward
-
-    reward = StateEntropyReward(k=2)
-    crowd = torch.zeros(20, 3)
-    queries = torch.tensor([[0.0, 0.0, 0.0], [5.0, 0.0, 0.0]])
-    r = reward(queries, torch.cat([crowd, queries[1:]]))
-    assert r[1] > r[0] and float(r[0]) == 0.0
-    other = StateEntropyReward(k=2)
-    other.load_state_dict(reward.state_dict())
-    assert other.state_dict() == reward.state_dict()

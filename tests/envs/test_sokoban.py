@@ -76,7 +76,7 @@ def test_generated_rooms_are_solvable_and_plan_return_matches_reward_table(env_i
     lengths = []
     for seed in range(40):
         _, info = env.reset(seed=seed)
-        assert not info["is_success"]
+        assert info["success"] == 0.0 and not info["is_success"]
         start_on = info["boxes_on_target"]
         plan = solve(env.unwrapped.room)
         assert plan, f"seed {seed} of {env_id} is not solvable"
@@ -84,7 +84,7 @@ def test_generated_rooms_are_solvable_and_plan_return_matches_reward_table(env_i
         for action in plan:
             _, reward, terminated, truncated, info = env.step(action)
             total += reward
-        assert terminated and info["is_success"] and not truncated
+        assert terminated and info["success"] == 1.0 and info["is_success"] and not truncated
         boxes = env.unwrapped.num_boxes
         assert total == pytest.approx(-0.1 * len(plan) + (boxes - start_on) + 10.0)
         lengths.append(len(plan))

@@ -158,7 +158,8 @@ class SokobanEnv(gym.Env[np.ndarray, np.int64]):
         Returns:
             ``(obs, reward, terminated, truncated, info)``; ``terminated`` when every box is on a
             target, ``truncated`` is always ``False`` (the registered ids add a ``TimeLimit``);
-            info holds ``boxes_on_target`` (int) and ``is_success`` (bool).
+            info holds ``boxes_on_target`` (int), ``success`` (0.0 or 1.0, the pbrl-gym
+            convention) and ``is_success`` (bool, Stable-Baselines3's).
         """
         if not self.action_space.contains(action):
             raise ValueError(f"SokobanEnv.step: expected an action in [0, 8), got {action!r}.")
@@ -189,7 +190,8 @@ class SokobanEnv(gym.Env[np.ndarray, np.int64]):
 
     def _info(self) -> dict[str, Any]:
         on = len(self._boxes & self._targets)
-        return {"boxes_on_target": on, "is_success": on == self.num_boxes}
+        solved = on == self.num_boxes
+        return {"boxes_on_target": on, "success": float(solved), "is_success": solved}
 
     def render(self) -> np.ndarray | None:
         """Draw the room as ``(16 H, 16 W, 3)`` uint8 when ``render_mode == "rgb_array"``."""

@@ -86,3 +86,25 @@ def test_preference_env_smoke():
     num_feedback, rewards = smoke_preference_env("dm_control/cheetah-run-v0", steps=300)
     assert num_feedback > 0
     assert np.all(np.isfinite(rewards))
+
+
+def _control_suite_ids() -> list[str]:
+    import re
+
+    import shimmy
+
+    gym.register_envs(shimmy)
+    pattern = r"dm_control/[a-z_]+-[a-z_0-9]+-v0"
+    generic = "dm_control/compatibility-env-v0"  # wraps a user-given dm_env, not a task
+    return sorted(k for k in gym.registry if re.fullmatch(pattern, k) and k != generic)
+
+
+@pytest.mark.slow
+def test_every_control_suite_task_passes_the_checker():
+    ids = _control_suite_ids()
+    assert len(ids) > 20
+    for env_id in ids:
+        env = make(env_id)
+        check_gymnasium(env)
+        assert_rollout_in_space(env, steps=20)
+        env.close()

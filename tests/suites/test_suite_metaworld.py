@@ -104,3 +104,15 @@ def test_preference_env_smoke():
     num_feedback, rewards = smoke_preference_env("metaworld/button-press-v3", steps=300)
     assert num_feedback > 0
     assert np.all(np.isfinite(rewards))
+
+
+@pytest.mark.slow
+def test_every_task_passes_the_checker():
+    from pbrl_gym.suites.metaworld import task_names
+
+    assert len(task_names()) == 50
+    for name in task_names():
+        env = make(f"metaworld/{name}")
+        check_gymnasium(env)
+        assert_rollout_in_space(env, steps=50)
+        env.close()

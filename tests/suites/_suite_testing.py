@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import contextlib
 import warnings
+from collections.abc import Iterator
 
 import gymnasium as gym
 import numpy as np
@@ -17,6 +19,7 @@ __all__ = [
     "assert_rollout_in_space",
     "check_gymnasium",
     "check_sb3",
+    "single_torch_thread",
     "smoke_preference_env",
 ]
 
@@ -98,33 +101,59 @@ def assert_frame(env: gym.Env, height: int = 128, width: int = 128) -> np.ndarra
     return frame
 
 
+@contextlib.contextmanager
+def single_torch_thread() -> Iterator[None]:
+    """Run torch on one thread: for tiny nets it is ~3x faster on a busy 2-core machine."""
+    import torch
+
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(threads)
+
+
 def smoke_preference_env(
     env_id: str, steps: int = 300, **make_kwargs: object
 ) -> tuple[int, list[float]]:
-    """Random actions through ``PreferenceEnv`` with the scripted teacher.
+    """A few hundred steps of STAR on ``PreferenceEnv(make(env_id))`` with the scripted teacher.
 
     Returns:
-        The number of labels collected and the learned rewards.
+        The number of labels collected and the learned rewards of 20 policy steps afterwards.
     """
+    from agents.star import STAR
+
+    with single_torch_thread():
+        return _smoke_star(STAR, env_id, steps, **make_kwargs)
+
+
+def _smoke_star(
+    STAR: type, env_id: str, steps: int, **make_kwargs: object
+) -> tuple[int, list[float]]:
     env = pbrl_gym.PreferenceEnv(
         make(env_id, **make_kwargs),
         segment_length=10,
         teacher=pbrl_gym.ScriptedTeacher(seed=0),
-        feedback_every=100,
         queries_per_feedback=5,
         max_feedback=10,
         reward_updates=5,
         seed=0,
     )
+    config = STAR.default_config().scaled(
+        (32,), 32, seed_steps=50, pretrain_steps=50, feedback_every=100, buffer_size=steps
+    )
+    events: list[str] = []
+    agent = STAR(env, config, seed=0).learn(steps, logger=lambda event, *_: events.append(event))
+    assert "feedback" in events
     rewards: list[float] = []
-    env.reset(seed=0)
-    env.action_space.seed(0)
-    for _ in range(steps):
-        _, reward, terminated, truncated, info = env.step(env.action_space.sample())
+    obs, _ = env.reset(seed=1)
+    for _ in range(20):
+        obs, reward, terminated, truncated, info = env.step(agent.predict(obs))
         assert np.isfinite(info["true_reward"])
         rewards.append(reward)
         if terminated or truncated:
-            env.reset()
+            obs, _ = env.reset()
     num_feedback = env.num_feedback
     env.close()
     return num_feedback, rewards

@@ -7,6 +7,7 @@ from _suite_testing import (
     assert_reset_deterministic,
     assert_rollout_in_space,
     check_gymnasium,
+    single_torch_thread,
     smoke_preference_env,
 )
 
@@ -55,7 +56,8 @@ def test_sb3_learns_from_it():
         device="cpu",
         policy_kwargs={"net_arch": [32, 32]},
     )
-    model.learn(total_timesteps=64)
+    with single_torch_thread():
+        model.learn(total_timesteps=64)
     assert model.num_timesteps == 64
     env.close()
 

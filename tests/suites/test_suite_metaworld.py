@@ -118,3 +118,27 @@ def test_every_task_passes_the_checker():
         check_gymnasium(env)
         assert_rollout_in_space(env, steps=50)
         env.close()
+
+
+def test_scripted_policy_reaches_success():
+    from metaworld.policies import SawyerButtonPressV3Policy
+
+    env = make("metaworld/button-press-v3")
+    policy = SawyerButtonPressV3Policy()
+    obs, _ = env.reset(seed=0)
+    successes = []
+    for _ in range(150):
+        action = np.clip(policy.get_action(obs), -1.0, 1.0).astype(np.float32)
+        obs, _, terminated, _, info = env.step(action)
+        successes.append(info["success"])
+    assert max(successes) == 1.0 and not terminated  # success does not end the episode
+    env.close()
+
+
+def test_two_envs_with_the_same_seed_agree():
+    a, b = make(TASKS[1]), make(TASKS[1])
+    np.testing.assert_array_equal(a.reset(seed=11)[0], b.reset(seed=11)[0])
+    action = np.full(4, 0.5, dtype=np.float32)
+    np.testing.assert_array_equal(a.step(action)[0], b.step(action)[0])
+    a.close()
+    b.close()

@@ -83,3 +83,19 @@ def test_preference_env_smoke():
     num_feedback, rewards = smoke_preference_env("robosuite/Lift-Panda", steps=300)
     assert num_feedback > 0
     assert np.all(np.isfinite(rewards))
+
+
+def test_success_flag_follows_the_task(env):
+    env.reset(seed=0)
+    assert env.step(np.zeros(7, dtype=np.float32))[4]["success"] == 0.0
+    if env.spec.id != "robosuite/Lift-Panda":
+        return
+    # Lift succeeds once the cube is above the table: lift it by hand.
+    raw = env.unwrapped.robosuite_env
+    joint = raw.cube.joints[0]
+    qpos = raw.sim.data.get_joint_qpos(joint).copy()
+    qpos[2] += 0.2
+    raw.sim.data.set_joint_qpos(joint, qpos)
+    raw.sim.forward()
+    _, _, terminated, truncated, info = env.step(np.zeros(7, dtype=np.float32))
+    assert info["success"] == 1.0 and not terminated and not truncated

@@ -90,3 +90,12 @@ def test_preference_env_smoke(env_id):
     num_feedback, rewards = smoke_preference_env(env_id, steps=300)
     assert num_feedback > 0
     assert np.all(np.isfinite(rewards))
+
+
+def test_two_envs_with_the_same_seed_agree():
+    a, b = make("AntMaze_UMaze-v5"), make("AntMaze_UMaze-v5")
+    np.testing.assert_array_equal(a.reset(seed=11)[0], b.reset(seed=11)[0])
+    action = np.full(8, 0.5, dtype=np.float32)
+    np.testing.assert_array_equal(a.step(action)[0], b.step(action)[0])
+    a.close()
+    b.close()

@@ -79,10 +79,10 @@ def collect_rollouts(
         done, t = False, 0
         while not done and (max_steps is None or t < max_steps):
             act = behaviour(obs)
-            nxt, _, terminated, truncated, info = env.step(act)
+            nxt, reward, terminated, truncated, info = env.step(act)
             obs_l.append(obs)
             act_l.append(act)
-            rew_l.append(info.get("true_reward", np.nan))
+            rew_l.append(info.get("true_reward", reward))  # a PreferenceEnv keeps it in info
             ep_l.append(ep)
             obs, done, t = nxt, terminated or truncated, t + 1
     return Rollouts(
@@ -111,6 +111,8 @@ def reward_agreement(
         (np.arange(n) + t <= n)
         & (data.episode[np.minimum(np.arange(n) + t - 1, n - 1)] == data.episode)
     )
+    if len(starts) == 0:
+        return {"pearson": pearson, "preference_accuracy": float("nan")}
     a, b = rng.choice(starts, pairs), rng.choice(starts, pairs)
     win = np.arange(t)
     dl = learned[a[:, None] + win].sum(1) - learned[b[:, None] + win].sum(1)

@@ -142,12 +142,14 @@ class Float32Observation(gym.ObservationWrapper, gym.utils.RecordConstructorArgs
 
 
 class FlattenDictObservation(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
-    """Flatten a Dict observation of Box entries into one ``float32`` vector.
+    """Flatten a Dict observation of Box entries (or nested Dicts of them) into one ``float32``
+    vector.
 
     Entries are concatenated in ``key_order``: the listed keys first (those present), then the
     remaining keys in the order of the Dict space (Gymnasium sorts plain dict keys
-    alphabetically). The resulting layout is available as :attr:`observation_keys` and
-    :attr:`observation_slices`, so a flat observation can be split back into its parts.
+    alphabetically); nested Dicts are flattened in their own key order. The layout is given by
+    :attr:`observation_keys` and :attr:`observation_slices`, so a flat observation can be split
+    back into its parts.
 
     Args:
         env: An env with a :class:`~gymnasium.spaces.Dict` observation space of Box entries.
@@ -178,40 +180,56 @@ class FlattenDictObservation(gym.ObservationWrapper, gym.utils.RecordConstructor
             )
         keys = [key for key in key_order if key in space.spaces]
         keys += [key for key in space.spaces if key not in keys]
-        lows, highs, slices, start = [], [], {}, 0
-        for key in keys:
-            sub = space.spaces[key]
+        self._leaves: list[tuple[str, ...]] = []
+        lows: list[np.ndarray] = []
+        highs: list[np.ndarray] = []
+        slices: dict[str, slice] = {}
+
+        def walk(sub: spaces.Space, path: tuple[str, ...]) -> None:
+            if isinstance(sub, spaces.Dict):
+                for key, value in sub.spaces.items():
+                    walk(value, (*path, key))
+                return
             if not isinstance(sub, spaces.Box):
                 raise SpaceError(
-                    f"FlattenDictObservation expects Box entries, but key {key!r} holds {sub!r}."
+                    f"FlattenDictObservation expects Box (or Dict of Box) entries, but key "
+                    f"{'/'.join(path)!r} holds {sub!r}."
                 )
-            size = int(np.prod(sub.shape))
+            start = sum(low.size for low in lows)
             lows.append(np.broadcast_to(sub.low, sub.shape).reshape(-1))
             highs.append(np.broadcast_to(sub.high, sub.shape).reshape(-1))
-            slices[key] = slice(start, start + size)
-            start += size
+            self._leaves.append(path)
+            if len(path) > 1:
+                slices["/".join(path)] = slice(start, start + lows[-1].size)
+
+        for key in keys:
+            start = sum(low.size for low in lows)
+            walk(space.spaces[key], (key,))
+            slices[key] = slice(start, sum(low.size for low in lows))
         self.observation_keys: tuple[str, ...] = tuple(keys)
-        """Dict keys in the order they appear in the flat observation."""
+        """Top-level Dict keys in the order they appear in the flat observation."""
         self.observation_slices: dict[str, slice] = slices
-        """Where each key's (flattened) entry lies in the flat observation."""
+        """Where each key's (flattened) entry lies in the flat observation; entries of nested
+        Dicts also appear as ``"outer/inner"``."""
         self.observation_space = float32_box(np.concatenate(lows), np.concatenate(highs))
 
     def observation(self, observation: Mapping[str, Any]) -> np.ndarray:
         """Concatenate the entries of ``observation`` in :attr:`observation_keys` order."""
-        flat = np.concatenate(
-            [
-                np.asarray(observation[key], dtype=np.float32).reshape(-1)
-                for key in self.observation_keys
-            ]
-        )
+        parts = []
+        for path in self._leaves:
+            value: Any = observation
+            for key in path:
+                value = value[key]
+            parts.append(np.asarray(value, dtype=np.float32).reshape(-1))
+        flat = np.concatenate(parts)
         return np.clip(flat, self.observation_space.low, self.observation_space.high)
 
 
 class SuccessInfo(gym.Wrapper, gym.utils.RecordConstructorArgs):
     """Report task success as ``info["success"]``, a float that is 0.0 or 1.0.
 
-    The mean of ``info["success"]`` over the last steps of evaluation episodes is the success
-    rate. ``reward`` is also returned as a Python float.
+    Its maximum over an episode says whether the episode succeeded; the mean of that over
+    evaluation episodes is the success rate. ``reward`` is also returned as a Python float.
 
     Args:
         env: The env to wrap.

@@ -150,6 +150,12 @@ class RobosuiteEnv(gym.Env):
                 f"RobosuiteEnv({task!r}, keys={list(keys)!r}): keys {missing} are not robosuite "
                 f"observations; available: {sorted(observation)}."
             )
+        cameras = [self._model.camera(i).name for i in range(self._model.ncam)]
+        if camera_name not in cameras:
+            raise ConfigError(
+                f"RobosuiteEnv({task!r}, camera_name={camera_name!r}): no such camera; "
+                f"available: {cameras}."
+            )
         self.keys: tuple[str, ...] = tuple(keys)
         """Observation keys, in the order they are concatenated."""
         size = sum(int(np.size(observation[key])) for key in self.keys)

@@ -47,6 +47,34 @@ def test_flatten_dict_observation_follows_key_order():
     assert obs.dtype == np.float32
 
 
+class NestedDictObs(gym.ObservationWrapper):
+    """Pendulum as {"goal": {"y": ..., "x": ...}, "obs": ...}, like Franka Kitchen's goals."""
+
+    def __init__(self, env: gym.Env) -> None:
+        super().__init__(env)
+        box = spaces.Box(-8.0, 8.0, (1,), np.float64)
+        self.observation_space = spaces.Dict(
+            {"obs": box, "goal": spaces.Dict({"y": box, "x": box})}
+        )
+
+    def observation(self, obs):
+        return {"obs": obs[:1], "goal": {"y": obs[1:2], "x": obs[2:]}}
+
+
+def test_flatten_dict_observation_flattens_nested_dicts():
+    env = FlattenDictObservation(NestedDictObs(gym.make("Pendulum-v1")), key_order=("obs",))
+    assert env.observation_keys == ("obs", "goal")
+    assert env.observation_slices == {
+        "obs": slice(0, 1),
+        "goal/x": slice(1, 2),
+        "goal/y": slice(2, 3),
+        "goal": slice(1, 3),
+    }
+    obs, _ = env.reset(seed=0)
+    raw, _ = gym.make("Pendulum-v1").reset(seed=0)
+    np.testing.assert_allclose(obs, raw[[0, 2, 1]], rtol=1e-6)
+
+
 def test_flatten_dict_observation_default_order_is_the_space_order():
     env = FlattenDictObservation(DictObs(gym.make("Pendulum-v1")))
     assert env.observation_keys == ("a", "z")  # Gymnasium sorts plain dict keys

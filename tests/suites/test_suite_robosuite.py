@@ -77,6 +77,8 @@ def test_errors():
         RobosuiteEnv("Lift", render_mode="depth_array")
     with pytest.raises(ConfigError, match=r"keys \['cube'\]"):
         RobosuiteEnv("Lift", keys=["cube"])
+    with pytest.raises(ConfigError, match=r"camera_name='top'.*'frontview'"):
+        RobosuiteEnv("Lift", camera_name="top")
 
 
 def test_preference_env_smoke():

@@ -99,3 +99,25 @@ def test_two_envs_with_the_same_seed_agree():
     np.testing.assert_array_equal(a.step(action)[0], b.step(action)[0])
     a.close()
     b.close()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    "env_id",
+    [
+        "FrankaKitchen-v1",  # nested Dict goals
+        "HandReach-v3",
+        "HandManipulateBlock-v1",
+        "AdroitHandDoor-v1",  # Box observations
+        "FetchPickAndPlace-v4",
+        "PointMaze_Medium_Diverse_GR-v3",
+    ],
+)
+def test_other_families_pass_the_checker_and_render(env_id):
+    env = make(env_id)
+    check_gymnasium(env)
+    assert_rollout_in_space(env, steps=10)
+    env.close()
+    env = make(env_id, render_mode="rgb_array")
+    assert_frame(env)
+    env.close()

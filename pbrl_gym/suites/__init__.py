@@ -13,10 +13,11 @@ gymnasium-robotics     ``PointMaze_UMaze-v3``, ``AntMaze_UMaze-v5``,  ``pbrl-gym
 
 Adapted envs have flat ``float32`` Box observations that lie inside their space, Python-float
 rewards, deterministic ``reset(seed=...)``, ``info["success"]`` (a float, 0.0 or 1.0) where the
-suite defines success, and ``render_mode="rgb_array"`` at 128 x 128 pixels. Importing this
-package selects MuJoCo's headless EGL backend (``MUJOCO_GL=egl``, ``PYOPENGL_PLATFORM=egl``)
-unless these variables are already set or a display is available; it must therefore be
-imported before ``mujoco``, ``dm_control`` or ``robosuite``. See ``docs/suites.md``.
+suite defines success, and ``render_mode="rgb_array"`` at 128 x 128 pixels. On Linux,
+importing this package selects MuJoCo's headless EGL backend (``MUJOCO_GL=egl``,
+``PYOPENGL_PLATFORM=egl``) unless these variables are already set or a display is available;
+it must therefore be imported before ``mujoco``, ``dm_control`` or ``robosuite``. See
+``docs/suites.md``.
 """
 
 from __future__ import annotations

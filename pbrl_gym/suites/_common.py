@@ -9,6 +9,7 @@ unchanged.
 from __future__ import annotations
 
 import os
+import sys
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
@@ -41,7 +42,8 @@ def configure_headless_gl() -> dict[str, str]:
     imported, so this must run before ``mujoco``, ``dm_control`` or ``robosuite`` are imported.
     Values the user already set are never overwritten, and nothing is changed when a display
     (``DISPLAY`` or ``WAYLAND_DISPLAY``) is present, so ``render_mode="human"`` keeps working on
-    desktops. With EGL, ``render_mode="rgb_array"`` works on a CPU-only machine (Mesa llvmpipe).
+    desktops, nor on macOS and Windows (which have no EGL). With EGL,
+    ``render_mode="rgb_array"`` works on a CPU-only machine (Mesa llvmpipe).
 
     Returns:
         The values of ``MUJOCO_GL`` and ``PYOPENGL_PLATFORM`` after the call ("" when unset).
@@ -51,7 +53,8 @@ def configure_headless_gl() -> dict[str, str]:
         >>> sorted(configure_headless_gl())
         ['MUJOCO_GL', 'PYOPENGL_PLATFORM']
     """
-    if not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+    headless = not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+    if sys.platform.startswith("linux") and headless:  # macOS and Windows have no EGL
         os.environ.setdefault("MUJOCO_GL", "egl")
         os.environ.setdefault("PYOPENGL_PLATFORM", os.environ["MUJOCO_GL"])
     return {key: os.environ.get(key, "") for key in ("MUJOCO_GL", "PYOPENGL_PLATFORM")}

@@ -108,6 +108,7 @@ def test_success_info_is_a_float_flag_and_rewards_are_floats():
 
 
 def test_headless_gl_never_overrides_the_user(monkeypatch):
+    monkeypatch.setattr(sys, "platform", "linux")
     monkeypatch.delenv("DISPLAY", raising=False)
     monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
     monkeypatch.setenv("MUJOCO_GL", "osmesa")
@@ -118,6 +119,9 @@ def test_headless_gl_never_overrides_the_user(monkeypatch):
     monkeypatch.setenv("DISPLAY", ":0")
     assert configure_headless_gl() == {"MUJOCO_GL": "", "PYOPENGL_PLATFORM": ""}
     monkeypatch.delenv("DISPLAY")
+    monkeypatch.setattr(sys, "platform", "darwin")
+    assert configure_headless_gl() == {"MUJOCO_GL": "", "PYOPENGL_PLATFORM": ""}
+    monkeypatch.setattr(sys, "platform", "linux")
     assert configure_headless_gl() == {"MUJOCO_GL": "egl", "PYOPENGL_PLATFORM": "egl"}
 
 

@@ -65,6 +65,7 @@ __all__ = [
     "DQNConfig",
     "DiscreteAgentConfig",
     "DiscreteAgent",
+    "GreedyCritic",
     "STARDQN",
     "PEBBLEDQN",
     "TrueRewardDQN",
@@ -175,6 +176,15 @@ class DiscreteAgentConfig:
         """Step at which reward learning (and STAR's regularisation) starts."""
         return self.seed_steps + (self.pretrain_steps if self.learned_reward else 0)
 
+    def paper_scale(self) -> DiscreteAgentConfig:
+        """The paper's sizes: 2x1024 Q-network, batch 1024 (Table 8a)."""
+        return self.scaled((1024, 1024), 1024)
+
+    def scaled(self, hidden_sizes: tuple[int, ...], batch_size: int) -> DiscreteAgentConfig:
+        """A copy with other Q-network widths and batch size."""
+        dqn = replace(self.dqn, hidden_sizes=tuple(hidden_sizes), batch_size=int(batch_size))
+        return replace(self, dqn=dqn)
+
     def to_dict(self) -> dict[str, Any]:
         """Plain-dict form for checkpoints."""
         return asdict(self)
@@ -209,6 +219,27 @@ def _image_shape(space: gym.Space, network: str, who: str) -> tuple[int, ...] | 
             f"got {space}; use network='mlp'."
         )
     return tuple(space.shape) if network == "cnn" else None
+
+
+class GreedyCritic:
+    """Q_theta seen as the critic of its greedy policy (``agents.evaluation``'s Q diagnostics).
+
+    Observations are tensors of raw observations, flattened to ``(B, D)`` or ``(B, 1)``
+    (Discrete indices); actions are ``(B,)`` indices.
+    """
+
+    def __init__(self, agent: DiscreteAgent) -> None:
+        self.agent = agent
+        self.cfg = agent.cfg.dqn
+
+    def policy_action(self, obs: torch.Tensor) -> torch.Tensor:
+        """Greedy actions ``(B,)`` (indices from 0)."""
+        return self.agent.q_values(obs.cpu().numpy()).argmax(dim=1)
+
+    def q_value(self, obs: torch.Tensor, act: torch.Tensor) -> torch.Tensor:
+        """``Q_theta(s, a)`` -> ``(B,)``."""
+        q = self.agent.q_values(obs.cpu().numpy())
+        return q.gather(1, act.long().reshape(-1, 1).to(q.device)).squeeze(1)
 
 
 class DiscreteAgent:
@@ -280,6 +311,7 @@ class DiscreteAgent:
         self.nets.q.to(self.device)
         self.nets.target.to(self.device)
         self.optimizer = torch.optim.Adam(self.nets.q.parameters(), lr=self.cfg.dqn.lr)
+        self.backbone = GreedyCritic(self)
         self.loss_cfg = RegularizedTDConfig(self.cfg.dqn.gamma, self.cfg.eta, self.cfg.temperature)
         self.entropy = StateEntropyReward(self.cfg.knn_k)
         self.rng = np.random.default_rng(self.seed)
@@ -314,20 +346,42 @@ class DiscreteAgent:
     def _encode(self, obs: Any) -> torch.Tensor:
         return torch.from_numpy(self.encoder.encode_obs(obs)).to(self.device)
 
+    def _as_batch(self, obs: Any) -> tuple[np.ndarray, bool]:
+        """``(batch of raw observations, whether a single one was given)``; flattened Box
+        observations (``(D,)`` or ``(B, D)``) are reshaped to the space's shape."""
+        arr = np.asarray(obs)
+        shape = tuple(self.env.observation_space.shape or ())
+        size = int(np.prod(shape)) if shape else 1
+        if arr.shape == shape:
+            return arr[None], True
+        if arr.ndim == 1 and arr.size == size:
+            return arr.reshape(1, *shape), True
+        if arr.shape[1:] == shape:
+            return arr, False
+        if arr.ndim == 2 and arr.shape[1] == size:
+            return arr.reshape(arr.shape[0], *shape), False
+        raise SpaceError(
+            f"{type(self).__name__}.predict: expected an observation of shape {shape} (or a batch "
+            f"of them, possibly flattened), got an array of shape {arr.shape}."
+        )
+
+    def q_values(self, obs: Any) -> torch.Tensor:
+        """``Q_theta(s, .)`` of a batch of raw (or flattened) observations -> ``(B, A)``."""
+        batch, _ = self._as_batch(obs)
+        return self.nets.q(self._encode(batch))
+
     def predict(self, obs: Any, deterministic: bool = True) -> Any:
         """Greedy (or ``eps_end``-greedy) action for one observation or a batch.
 
         Args:
-            obs: One observation of the env's observation space, or a batch of them.
+            obs: One observation of the env's observation space, or a batch of them (flattened
+                Box observations are accepted).
             deterministic: Greedy if True, else epsilon-greedy with ``eps_end``.
 
         Returns:
             An ``np.int64`` action, or ``(B,)`` int64 actions for a batch.
         """
-        arr = np.asarray(obs)
-        shape = self.env.observation_space.shape or ()
-        single = arr.shape == tuple(shape)
-        batch = arr[None] if single else arr
+        batch, single = self._as_batch(obs)
         with torch.no_grad():
             act = self.nets.q(self._encode(batch)).argmax(dim=1).cpu().numpy()
         if not deterministic:

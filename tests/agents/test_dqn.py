@@ -101,7 +101,7 @@ def test_minimising_the_regulariser_pulls_pi_theta_to_pi_hat():
         opt.zero_grad()
         kl.backward()
         opt.step()
-    assert float(kl) < 1e-3
+    assert float(kl.detach()) < 1e-3
     m = batch["mask"]
     neg = torch.finfo(torch.float32).min
     pi = torch.softmax(nets.q(batch["obs"]).masked_fill(~m, neg), 1)
@@ -233,3 +233,31 @@ def test_true_reward_dqn_learns_deterministic_frozen_lake():
         obs, r, terminated, truncated, _ = env.step(agent.predict(obs))
         total, done = total + r, terminated or truncated
     assert total == 1.0  # the greedy policy reaches the goal (a random one almost never does)
+
+
+def test_predict_accepts_flattened_observations_and_critic_view():
+    env = gym.make("pbrl/Sokoban-Push-5x5-1-v0")
+    agent = TrueRewardDQN(env, DiscreteAgentConfig(dqn=TINY, seed_steps=10), seed=0)
+    obs = np.stack([env.reset(seed=s)[0] for s in range(5)])
+    greedy = agent.predict(obs)
+    assert greedy.shape == (5,) and greedy.dtype == np.int64
+    np.testing.assert_array_equal(agent.predict(obs.reshape(5, -1)), greedy)
+    assert agent.predict(obs[0].reshape(-1)) == greedy[0] == agent.predict(obs[0])
+    flat = torch.as_tensor(obs.reshape(5, -1))
+    np.testing.assert_array_equal(agent.backbone.policy_action(flat).numpy(), greedy)
+    q = agent.backbone.q_value(flat, torch.as_tensor(greedy))
+    torch.testing.assert_close(q, agent.q_values(obs).max(dim=1).values)
+    assert agent.backbone.cfg.gamma == agent.cfg.dqn.gamma
+    with pytest.raises(SpaceError, match=r"shape \(5, 5, 3\)"):
+        agent.predict(np.zeros((2, 7)))
+
+
+def test_load_without_env_needs_env_spec(tmp_path):
+    agent = TrueRewardDQN(gym.make("FrozenLake-v1"), DiscreteAgentConfig(dqn=TINY, seed_steps=10))
+    agent.learn(20)
+    agent.save(tmp_path / "c.pt")
+    with pytest.raises(ConfigError, match="records no env_spec"):
+        registry.load(tmp_path / "c.pt")
+    cfg = agent.cfg.scaled((8, 8), 4)
+    assert cfg.dqn.hidden_sizes == (8, 8) and cfg.dqn.batch_size == 4
+    assert cfg.paper_scale().dqn.hidden_sizes == (1024, 1024)

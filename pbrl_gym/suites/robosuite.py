@@ -145,13 +145,14 @@ class RobosuiteEnv(gym.Env):
             keys = ["object-state"] if "object-state" in observation else []
             keys += [f"robot{i}_proprio-state" for i in range(len(self._env.robots))]
         missing = [key for key in keys if key not in observation]
-        if missing:
-            raise ConfigError(
-                f"RobosuiteEnv({task!r}, keys={list(keys)!r}): keys {missing} are not robosuite "
-                f"observations; available: {sorted(observation)}."
-            )
         cameras = [self._model.camera(i).name for i in range(self._model.ncam)]
-        if camera_name not in cameras:
+        if missing or camera_name not in cameras:
+            self.close()
+            if missing:
+                raise ConfigError(
+                    f"RobosuiteEnv({task!r}, keys={list(keys)!r}): keys {missing} are not "
+                    f"robosuite observations; available: {sorted(observation)}."
+                )
             raise ConfigError(
                 f"RobosuiteEnv({task!r}, camera_name={camera_name!r}): no such camera; "
                 f"available: {cameras}."
@@ -208,7 +209,7 @@ class RobosuiteEnv(gym.Env):
         """An upright ``(height, width, 3)`` ``uint8`` frame when ``render_mode="rgb_array"``."""
         if self.render_mode != "rgb_array":
             return None
-        import mujoco
+        import mujoco  # imported late: MUJOCO_GL must be set before mujoco is first imported
 
         if self._renderer is None:
             if self._fast_render:

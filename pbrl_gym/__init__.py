@@ -25,12 +25,14 @@ from pbrl_gym.errors import (
 from pbrl_gym.query import QueryBatch
 from pbrl_gym.reward_model import RewardModel, RewardModelConfig
 from pbrl_gym.store import PreferenceStore
+from pbrl_gym.suites import make
 from pbrl_gym.teachers import ScriptedTeacher, Teacher
 from pbrl_gym.vector import PreferenceVectorEnv
 
 __version__ = "0.1.0"
 
 __all__ = [
+    "make",
     "PreferenceEnv",
     "PreferenceVectorEnv",
     "QueryBatch",

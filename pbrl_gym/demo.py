@@ -23,16 +23,17 @@ __all__ = ["add_arguments", "run"]
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Declare the demo's options on ``parser``."""
-    parser.add_argument("--env", default="HalfCheetah-v5", help="Gymnasium env id")
+    parser.add_argument("--env", default="Hopper-v5", help="Gymnasium env id")
     parser.add_argument("--labels", type=int, default=100, help="preference labels to collect")
     parser.add_argument("--rounds", type=int, default=10, help="feedback rounds")
     parser.add_argument("--steps-per-round", type=int, default=2000, help="env steps per round")
-    parser.add_argument("--segment-length", type=int, default=50)
+    parser.add_argument("--segment-length", type=int, default=25)
     parser.add_argument("--margin", type=float, default=0.05, help="PMR margin eps (0: plain BT)")
     parser.add_argument("--sampler", default="disagreement")
     parser.add_argument("--reward-updates", type=int, default=200)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--store", default=None, help="SQLite file to keep the labels in")
+    parser.add_argument("--held-out-episodes", type=int, default=30)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -69,12 +70,14 @@ def run(args: argparse.Namespace) -> int:
                 f"  round {r + 1:2d}: labels={env.num_feedback:4d} "
                 f"train_loss={info['loss']:.3f} train_acc={info['accuracy']:.3f}"
             )
-    held_out = collect_rollouts(env, episodes=5, seed=10_000 + args.seed)
-    figures = reward_agreement(
-        env.reward_model, held_out, args.segment_length, pairs=1000, seed=args.seed
+    held_out = collect_rollouts(
+        gym.make(args.env), episodes=args.held_out_episodes, seed=10_000 + args.seed
     )
+    eval_len = min(args.segment_length, 10)
+    figures = reward_agreement(env.reward_model, held_out, eval_len, pairs=2000, seed=args.seed)
     print(
-        f"held-out ({len(held_out.true_rewards)} transitions): "
+        f"held-out ({len(held_out.true_rewards)} transitions of {args.held_out_episodes} new "
+        f"episodes, {eval_len}-step segment pairs): "
         f"preference accuracy={figures['preference_accuracy']:.3f} "
         f"pearson(learned, true)={figures['pearson']:.3f} "
         f"[{time.perf_counter() - t0:.0f} s]"

@@ -186,7 +186,7 @@ class RewardModel:
         m, _, width = self._np_w[0].shape
         h = x @ self._np_w0
         h += self._np_b0
-        h = h.reshape(n, m, width).transpose(1, 0, 2)
+        h = np.ascontiguousarray(h.reshape(n, m, width).transpose(1, 0, 2))
         h = np.maximum(h, 0.01 * h)
         last = len(self._np_w) - 1
         for i in range(1, last + 1):

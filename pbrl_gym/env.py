@@ -145,6 +145,10 @@ class PreferenceEnv(gym.Wrapper, gym.utils.RecordConstructorArgs, PreferenceAPI)
             info["reward_update"] = update
         return obs, learned, bool(terminated), bool(truncated), info
 
+    def close(self) -> None:
+        self.session.close()
+        super().close()
+
 
 def _as_float(x: SupportsFloat) -> float:
     return float(np.asarray(x).reshape(()))

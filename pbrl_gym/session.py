@@ -152,17 +152,18 @@ class PreferenceSession:
             raise QueryError(f"{self.who}.query needs n >= 1; got {n}")
         name = check_sampler(sampler or self.sampler)
         score = SAMPLERS[name]
-        m = n if score is None else n * self.candidate_factor
+        m = 2 * n if score is None else n * self.candidate_factor
         seg0 = self.segments.sample(m, self.rng)
         seg1 = self.segments.sample(m, self.rng)
-        if score is not None:
+        if score is None:
+            scores = np.zeros(m)  # candidates are already in random order
+        else:
             x0 = step_features(seg0.obs, seg0.act, seg0.absorbing)
             x1 = step_features(seg1.obs, seg1.act, seg1.absorbing)
-            top = np.argsort(-score(self.reward_model.pair_probabilities(x0, x1)), kind="stable")[
-                :n
-            ]
-        else:
-            top = np.arange(n)
+            scores = score(self.reward_model.pair_probabilities(x0, x1))
+        # A segment compared with itself teaches nothing: rank such pairs last.
+        scores = np.where(seg0.ids == seg1.ids, -np.inf, scores)
+        top = np.argsort(-scores, kind="stable")[:n]
         ids = np.arange(self._next_pair_id, self._next_pair_id + n, dtype=np.int64)
         self._next_pair_id += n
         return QueryBatch(
@@ -291,6 +292,11 @@ class PreferenceSession:
         if stored == 0 and self.num_feedback == 0:
             return None
         return self.train_reward()
+
+    def close(self) -> None:
+        """Close the store (labels are already committed)."""
+        if self.store is not None:
+            self.store.close()
 
     # ------------------------------------------------------------------ checkpoints
     def state_dict(self) -> dict[str, Any]:

@@ -140,6 +140,10 @@ class PreferenceVectorEnv(VectorWrapper, PreferenceAPI):
             info["reward_update"] = update
         return obs, learned, terminated, truncated, info
 
+    def close(self, **kwargs: Any) -> None:
+        self.session.close()
+        super().close(**kwargs)
+
 
 def make_vec(env_id: str, num_envs: int, **kwargs: Any) -> PreferenceVectorEnv:
     """``PreferenceVectorEnv(gymnasium.make_vec(env_id, num_envs), **kwargs)``."""

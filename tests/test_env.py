@@ -210,3 +210,11 @@ def test_step_before_reset_is_an_error():
     env = small(gym.make("Pendulum-v1"))
     with pytest.raises(Exception, match="before reset"):
         env.step(env.action_space.sample())
+
+
+def test_queries_avoid_comparing_a_segment_with_itself():
+    env = small(gym.make("Pendulum-v1"))
+    run(env, 12)  # 8 possible segments: random pairs would often repeat one
+    for sampler in ("uniform", "disagreement"):
+        b = env.query(4, sampler=sampler)
+        assert (b.segment_ids0 != b.segment_ids1).all()

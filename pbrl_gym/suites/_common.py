@@ -8,8 +8,10 @@ unchanged.
 
 from __future__ import annotations
 
+import atexit
 import os
 import sys
+import weakref
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
@@ -25,6 +27,8 @@ __all__ = [
     "Float32Observation",
     "SuccessInfo",
     "configure_headless_gl",
+    "after_render",
+    "close_at_exit",
     "float32_box",
     "simplify_rendering",
     "suite_not_installed",
@@ -81,6 +85,50 @@ def simplify_rendering(model: Any) -> None:
     model.light_castshadow[:] = 0
     model.mat_reflectance[:] = 0.0
     model.vis.quality.offsamples = 0
+
+
+_RENDERING_ENVS: weakref.WeakSet[gym.Env] = weakref.WeakSet()
+_EXIT_HOOK = {"after_gl": False}
+
+
+def _close_rendering_envs() -> None:
+    for env in list(_RENDERING_ENVS):
+        try:
+            env.close()
+        except Exception:  # noqa: BLE001 - best effort at interpreter exit
+            pass
+
+
+def close_at_exit(env: gym.Env) -> gym.Env:
+    """Close ``env`` at interpreter exit if it is still alive, and return it.
+
+    An env that renders holds an EGL context; if it is still open when the interpreter shuts
+    down, MuJoCo's destructors run after EGL is gone and print ``EGLError`` tracebacks. Closing
+    such envs from an :mod:`atexit` hook (which runs first) keeps the exit quiet. Only a weak
+    reference is kept, so the env can be garbage-collected as usual.
+
+    Example:
+        >>> import gymnasium as gym
+        >>> env = close_at_exit(gym.make("Pendulum-v1"))
+    """
+    _RENDERING_ENVS.add(env)
+    return env
+
+
+def after_render() -> None:
+    """Call after a frame is rendered: keeps :func:`close_at_exit`'s hook ahead of EGL's.
+
+    MuJoCo registers ``eglTerminate`` with :mod:`atexit` when it creates its first context;
+    :mod:`atexit` runs hooks last-in first-out, so the hook closing the envs is registered again
+    once, after that first frame.
+    """
+    if not _EXIT_HOOK["after_gl"]:
+        _EXIT_HOOK["after_gl"] = True
+        atexit.unregister(_close_rendering_envs)
+        atexit.register(_close_rendering_envs)
+
+
+atexit.register(_close_rendering_envs)
 
 
 def suite_not_installed(
@@ -271,6 +319,12 @@ class SuccessInfo(gym.Wrapper, gym.utils.RecordConstructorArgs):
         info = dict(info)
         info["success"] = self._success(info)
         return obs, info
+
+    def render(self) -> Any:
+        """Render the env (see :func:`after_render`)."""
+        frame = self.env.render()
+        after_render()
+        return frame
 
     def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
         """Step the env and add ``info["success"]``."""

@@ -28,6 +28,8 @@ from pbrl_gym.errors import UnknownEnvError
 from pbrl_gym.suites._common import (
     DEFAULT_RENDER_SIZE,
     FlattenDictObservation,
+    after_render,
+    close_at_exit,
     configure_headless_gl,
     float32_box,
     simplify_rendering,
@@ -78,6 +80,12 @@ class DMControlAdapter(FlattenDictObservation):
         obs, info = super().reset(seed=seed, options=options)
         self._simplify()  # composer tasks may rebuild the model on reset
         return obs, info
+
+    def render(self) -> Any:
+        """Render a frame in the env's ``render_mode``."""
+        frame = self.env.render()
+        after_render()
+        return frame
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         """Step with a ``float32`` (or any float) action; the reward is a Python float."""
@@ -153,4 +161,5 @@ def make(
     step_limit = getattr(env.unwrapped._env, "_step_limit", None)
     if "max_episode_steps" not in kwargs and step_limit is not None and np.isfinite(step_limit):
         env = gym.wrappers.TimeLimit(env, int(step_limit))
-    return DMControlAdapter(env, fast_render=fast_render)
+    adapter = DMControlAdapter(env, fast_render=fast_render)
+    return adapter if render_mode is None else close_at_exit(adapter)

@@ -31,6 +31,7 @@ from pbrl_gym.suites._common import (
     DEFAULT_RENDER_SIZE,
     Float32Observation,
     SuccessInfo,
+    close_at_exit,
     configure_headless_gl,
     simplify_rendering,
     suite_not_installed,
@@ -145,8 +146,8 @@ def _make_env(
         reward_function_version=reward_function_version,
     )
     env: gym.Env = MetaWorldAdapter(raw, task_seed=task_seed, fast_render=fast_render)
-    env = Float32Observation(env)
-    return SuccessInfo(env, source="success")
+    env = SuccessInfo(Float32Observation(env), source="success")
+    return env if render_mode is None else close_at_exit(env)
 
 
 def _register(env_id: str) -> None:

@@ -33,6 +33,8 @@ import numpy as np
 from pbrl_gym.errors import ConfigError, UnknownEnvError
 from pbrl_gym.suites._common import (
     DEFAULT_RENDER_SIZE,
+    after_render,
+    close_at_exit,
     configure_headless_gl,
     float32_box,
     simplify_rendering,
@@ -164,6 +166,8 @@ class RobosuiteEnv(gym.Env):
         low, high = self._env.action_spec
         self.action_space = float32_box(low, high)
         self.metadata = {**self.metadata, "render_fps": int(self._env.control_freq)}
+        if render_mode is not None:
+            close_at_exit(self)
 
     @property
     def robosuite_env(self) -> Any:
@@ -217,7 +221,9 @@ class RobosuiteEnv(gym.Env):
             self._renderer = mujoco.Renderer(self._model, self._height, self._width)
             self._renderer_model = self._model
         self._renderer.update_scene(self._env.sim.data._data, camera=self._camera_name)
-        return self._renderer.render().copy()
+        frame = self._renderer.render().copy()
+        after_render()
+        return frame
 
     def _close_renderer(self) -> None:
         if self._renderer is not None:

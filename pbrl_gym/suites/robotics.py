@@ -28,6 +28,7 @@ from pbrl_gym.suites._common import (
     FlattenDictObservation,
     Float32Observation,
     SuccessInfo,
+    close_at_exit,
     configure_headless_gl,
     simplify_rendering,
     suite_not_installed,
@@ -133,10 +134,12 @@ def make(
     if fast_render and hasattr(raw, "model"):
         simplify_rendering(raw.model)
     if not isinstance(env.observation_space, gym.spaces.Dict):
-        return SuccessInfo(Float32Observation(env), source=_success)
-    if flatten:
-        return FlattenDictObservation(SuccessInfo(env, source=_success), key_order=KEY_ORDER)
-    return GoalSuccessInfo(env, source=_success)
+        env = SuccessInfo(Float32Observation(env), source=_success)
+    elif flatten:
+        env = FlattenDictObservation(SuccessInfo(env, source=_success), key_order=KEY_ORDER)
+    else:
+        env = GoalSuccessInfo(env, source=_success)
+    return env if render_mode is None else close_at_exit(env)
 
 
 class GoalSuccessInfo(SuccessInfo):

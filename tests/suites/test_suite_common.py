@@ -157,3 +157,18 @@ def test_missing_suite_names_the_extra(monkeypatch, env_id, module, extra):
         make(env_id)
     with pytest.raises(ImportError, match=rf"make\({env_id!r}\)"):
         make(env_id)
+
+
+def test_rendering_envs_left_open_exit_quietly():
+    # MuJoCo's EGL destructors print tracebacks if a context outlives EGL at exit.
+    import subprocess
+
+    code = (
+        "from pbrl_gym.suites import make\n"
+        "env = make('PointMaze_UMaze-v3', render_mode='rgb_array')\n"
+        "env.reset(seed=0)\n"
+        "assert env.render().shape == (128, 128, 3)\n"
+    )
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert result.returncode == 0, result.stderr
+    assert "EGLError" not in result.stderr and "Exception ignored" not in result.stderr

@@ -95,7 +95,7 @@ def _close_rendering_envs() -> None:
     for env in list(_RENDERING_ENVS):
         try:
             env.close()
-        except Exception:  # noqa: BLE001 - best effort at interpreter exit
+        except Exception:  # best effort at interpreter exit
             pass
 
 

@@ -1,0 +1,340 @@
+"""Sokoban benchmarks: generator speed, graph relabel / value-iteration time, and learning runs.
+
+Parts (``--part``):
+
+* ``speed``: resets/s and steps/s of every registered Sokoban id.
+* ``graph``: time to relabel a full :class:`agents.graph_q.TransitionGraph` of Sokoban transitions
+  with a PreferenceEnv reward model, and one full Eq. (11) sweep over it.
+* ``baseline``: the uniformly random policy under the same evaluation protocol.
+* ``overhead``: STAR vs discrete PEBBLE trained in alternating chunks on one machine; the wall
+  time difference is the cost of Q-hat (Eq. (11)) and L_reg.
+* ``learn``: STAR-discrete, discrete PEBBLE and the true-reward DQN on Push-5x5-1 and Push-6x6-1
+  with 300 labels (Appendix C.2) and on Push-5x5-1 with N in {50, 100, 300, 500} labels
+  (Figure 12), several seeds each: final return and solve rate (mean +- std over seeds), wall
+  time, and the share of STAR's time spent on graph updates.
+
+Results go to ``benchmarks/results/sokoban_<part>.json`` and ``.md``.
+
+Example:
+    python benchmarks/bench_sokoban.py --part speed
+    python benchmarks/bench_sokoban.py --part learn --steps 12000 --seeds 0 1 2
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import time
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import torch
+
+import pbrl_gym
+import pbrl_gym.envs
+from agents.dqn import PEBBLEDQN, STARDQN, DiscreteAgentConfig, DQNConfig, TrueRewardDQN
+from agents.graph_q import GraphQConfig, TransitionGraph
+
+RESULTS = Path(__file__).resolve().parent / "results"
+
+
+def _write(part: str, payload: dict[str, Any], table: list[str], echo: bool = True) -> None:
+    RESULTS.mkdir(parents=True, exist_ok=True)
+    (RESULTS / f"sokoban_{part}.json").write_text(json.dumps(payload, indent=2))
+    (RESULTS / f"sokoban_{part}.md").write_text("\n".join(table) + "\n")
+    if echo:
+        print("\n".join(table))
+
+
+def _machine() -> dict[str, Any]:
+    return {
+        "cpu_count": os.cpu_count(),
+        "torch_threads": torch.get_num_threads(),
+        "platform": platform.platform(),
+        "python": platform.python_version(),
+        "torch": torch.__version__,
+    }
+
+
+def bench_speed(n: int) -> None:
+    rows, table = [], ["| env | resets/s | steps/s |", "|---|---|---|"]
+    for env_id in pbrl_gym.envs.SOKOBAN_IDS:
+        env = gym.make(env_id)
+        env.reset(seed=0)
+        start = time.perf_counter()
+        for i in range(n):
+            env.reset(seed=i)
+        resets = n / (time.perf_counter() - start)
+        rng = np.random.default_rng(0)
+        actions = rng.integers(0, 8, 10 * n)
+        env.reset(seed=0)
+        start = time.perf_counter()
+        for a in actions:
+            _, _, terminated, truncated, _ = env.step(int(a))
+            if terminated or truncated:
+                env.reset()
+        steps = len(actions) / (time.perf_counter() - start)
+        rows.append({"env": env_id, "resets_per_s": resets, "steps_per_s": steps})
+        table.append(f"| {env_id} | {resets:,.0f} | {steps:,.0f} |")
+    _write("speed", {"machine": _machine(), "resets": n, "rows": rows}, table)
+
+
+def bench_graph(env_id: str, transitions: int) -> None:
+    env = pbrl_gym.PreferenceEnv(gym.make(env_id), seed=0)
+    space = env.observation_space
+    graph = TransitionGraph(space.shape, space.dtype, 8, GraphQConfig(capacity=transitions))
+    rng = np.random.default_rng(0)
+    raw = gym.make(env_id)
+    obs, _ = raw.reset(seed=0)
+    start = time.perf_counter()
+    for a in rng.integers(0, 8, transitions):
+        nxt, r, terminated, truncated, _ = raw.step(int(a))
+        graph.add(obs, int(a), r, nxt, terminated=terminated)
+        obs = raw.reset()[0] if terminated or truncated else nxt
+    fill = time.perf_counter() - start
+    model = env.reward_model
+    info = graph.relabel(model.relabel)
+    sweep_start = time.perf_counter()
+    graph.update_recent(len(graph))
+    sweep = time.perf_counter() - sweep_start
+    upd_start = time.perf_counter()
+    for _ in range(1000):
+        graph.update(32)
+    upd = (time.perf_counter() - upd_start) / 1000
+    row = {
+        "env": env_id,
+        "transitions": len(graph),
+        "vertices": graph.num_vertices,
+        "edges": graph.num_edges,
+        "state_action_pairs": int(info["graph/relabel_pairs"]),
+        "insert_us_per_transition": 1e6 * fill / transitions,
+        "relabel_s": info["graph/relabel_s"],
+        "full_sweep_s": sweep,
+        "update32_ms": 1e3 * upd,
+    }
+    table = [
+        "| env | transitions | vertices | (s,a) pairs | insert µs/step (incl. env) | relabel s |"
+        " full Eq. 11 sweep s | update(32) ms |",
+        "|---|---|---|---|---|---|---|---|",
+        f"| {env_id} | {row['transitions']:,} | {row['vertices']:,} | "
+        f"{row['state_action_pairs']:,} | {row['insert_us_per_transition']:.1f} | "
+        f"{row['relabel_s']:.3f} | {row['full_sweep_s']:.3f} | {row['update32_ms']:.3f} |",
+    ]
+    _write(
+        f"graph_{env_id.split('-')[2]}_{env_id.split('-')[3]}",
+        {"machine": _machine(), **row},
+        table,
+    )
+
+
+def _evaluate(agent: Any, env_id: str, episodes: int) -> tuple[float, float]:
+    env = gym.make(env_id)
+    returns, solved = [], []
+    for i in range(episodes):
+        obs, _ = env.reset(seed=100_000 + i)
+        total, done, info = 0.0, False, {}
+        while not done:
+            obs, r, terminated, truncated, info = env.step(agent.predict(obs, deterministic=False))
+            total += float(r)
+            done = terminated or truncated
+        returns.append(total)
+        solved.append(float(info["success"]))
+    return float(np.mean(returns)), float(np.mean(solved))
+
+
+def _run(algo: str, env_id: str, labels: int, seed: int, args: argparse.Namespace) -> dict:
+    cfg = DiscreteAgentConfig(
+        dqn=DQNConfig(
+            hidden_sizes=tuple(args.hidden), batch_size=args.batch_size,
+            eps_decay_steps=max(1, args.steps // 2),
+        ),
+        seed_steps=args.seed_steps,
+        pretrain_steps=0 if algo == "dqn-true" else args.pretrain_steps,
+        feedback_every=args.feedback_every,
+        queries_per_feedback=max(1, labels // args.rounds),
+        buffer_size=args.steps,
+    )  # fmt: skip
+    base = gym.make(env_id)
+    if algo == "dqn-true":
+        agent: Any = TrueRewardDQN(base, cfg, seed=seed)
+    else:
+        env = pbrl_gym.PreferenceEnv(
+            base, segment_length=args.segment_length, teacher=pbrl_gym.ScriptedTeacher(seed=seed),
+            max_feedback=labels, reward_updates=args.reward_updates, seed=seed,
+        )  # fmt: skip
+        agent = (STARDQN if algo == "star-discrete" else PEBBLEDQN)(env, cfg, seed=seed)
+    episodes: list[tuple[int, float, float]] = []
+
+    def log(event: str, step: int, info: dict[str, float]) -> None:
+        if event == "episode":
+            episodes.append((step, info["return_true"], info.get("success", 0.0)))
+
+    start = time.perf_counter()
+    agent.learn(args.steps, logger=log)
+    wall = time.perf_counter() - start
+    ret, solve = _evaluate(agent, env_id, args.eval_episodes)
+    tail = [e for e in episodes if e[0] > 0.8 * args.steps]
+    return {
+        "algo": algo, "env": env_id, "labels": labels if algo != "dqn-true" else None,
+        "seed": seed, "eval_return": ret, "eval_solve_rate": solve,
+        "train_return_last20": float(np.mean([e[1] for e in tail])) if tail else float("nan"),
+        "train_solve_last20": float(np.mean([e[2] for e in tail])) if tail else float("nan"),
+        "wall_s": wall, "graph_s": agent.timing["graph_s"], "relabel_s": agent.timing["relabel_s"],
+        "queries": getattr(getattr(agent, "pref_env", None), "num_queries", 0),
+    }  # fmt: skip
+
+
+def _learn_table(runs: list[dict]) -> list[str]:
+    table = [
+        "| env | algo | labels | seeds | eval return | eval solve rate | train return (last 20%) |"
+        " train solve (last 20%) | wall s | graph share |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    groups: dict[tuple, list[dict]] = {}
+    for r in runs:
+        groups.setdefault((r["env"], r["algo"], r["labels"]), []).append(r)
+    for (env_id, algo, labels), rs in groups.items():
+
+        def ms(key: str, rs: list[dict] = rs) -> str:
+            v = np.array([r[key] for r in rs], float)
+            return f"{v.mean():.2f} ± {v.std():.2f}"
+
+        share = np.mean([r["graph_s"] / r["wall_s"] for r in rs])
+        table.append(
+            f"| {env_id.split('/')[1]} | {algo} | {labels if labels is not None else '-'} | "
+            f"{len(rs)} | {ms('eval_return')} | {ms('eval_solve_rate')} | "
+            f"{ms('train_return_last20')} | {ms('train_solve_last20')} | {ms('wall_s')} | "
+            f"{100 * share:.2f}% |"
+        )
+    return table
+
+
+def bench_learn(args: argparse.Namespace) -> None:
+    torch.set_num_threads(1)
+    configs: list[tuple[str, int]] = [("pbrl/Sokoban-Push-5x5-1-v0", n) for n in args.labels]
+    configs += [(env_id, 300) for env_id in args.extra_envs]
+    plan = [
+        (algo, env_id, labels)
+        for env_id, labels in configs
+        for algo in args.algos
+        if algo != "dqn-true"
+    ]
+    if "dqn-true" in args.algos:
+        plan += [("dqn-true", env_id, 0) for env_id in dict.fromkeys(e for e, _ in configs)]
+    runs: list[dict] = []
+    for algo, env_id, labels in plan:
+        for seed in args.seeds:
+            runs.append(_run(algo, env_id, labels, seed, args))
+            print(json.dumps(runs[-1]), flush=True)
+            payload = {"machine": _machine(), "args": vars(args), "runs": runs}
+            _write(args.tag, payload, _learn_table(runs), echo=False)
+    print("\n".join(_learn_table(runs)))
+
+
+class _RandomPolicy:
+    def __init__(self, seed: int) -> None:
+        self.rng = np.random.default_rng(seed)
+
+    def predict(self, obs: Any, deterministic: bool = False) -> int:
+        return int(self.rng.integers(0, 8))
+
+
+def bench_baseline(args: argparse.Namespace) -> None:
+    rows, table = [], ["| env | policy | eval return | eval solve rate |", "|---|---|---|---|"]
+    for env_id in ["pbrl/Sokoban-Push-5x5-1-v0", *args.extra_envs]:
+        ret, solve = _evaluate(_RandomPolicy(0), env_id, args.eval_episodes)
+        rows.append({"env": env_id, "policy": "uniform random", "return": ret, "solve": solve})
+        table.append(f"| {env_id.split('/')[1]} | uniform random | {ret:.2f} | {solve:.2f} |")
+    _write("baseline", {"eval_episodes": args.eval_episodes, "rows": rows}, table)
+
+
+def bench_overhead(args: argparse.Namespace) -> None:
+    """STAR vs PEBBLE on the same schedule, trained in alternating chunks so that the load of a
+    shared machine hits both alike; the difference is the cost of Q-hat and L_reg."""
+    torch.set_num_threads(1)
+    labels = args.labels[0]
+    agents = {}
+    for algo, cls in (("star-discrete", STARDQN), ("pebble-discrete", PEBBLEDQN)):
+        cfg = DiscreteAgentConfig(
+            dqn=DQNConfig(hidden_sizes=tuple(args.hidden), batch_size=args.batch_size),
+            seed_steps=args.seed_steps, pretrain_steps=args.pretrain_steps,
+            feedback_every=args.feedback_every, queries_per_feedback=max(1, labels // args.rounds),
+            buffer_size=args.steps,
+        )  # fmt: skip
+        env = pbrl_gym.PreferenceEnv(
+            gym.make("pbrl/Sokoban-Push-5x5-1-v0"), segment_length=args.segment_length,
+            teacher=pbrl_gym.ScriptedTeacher(seed=0), max_feedback=labels,
+            reward_updates=args.reward_updates, seed=0,
+        )  # fmt: skip
+        agents[algo] = cls(env, cfg, seed=0)
+    wall = dict.fromkeys(agents, 0.0)
+    for stop in range(args.chunk, args.steps + 1, args.chunk):
+        for algo, agent in agents.items():
+            start = time.perf_counter()
+            agent.learn(stop)
+            wall[algo] += time.perf_counter() - start
+    star, pebble = agents["star-discrete"], agents["pebble-discrete"]
+    row = {
+        "steps": args.steps, "labels": labels, "chunk": args.chunk,
+        "star_wall_s": wall["star-discrete"], "pebble_wall_s": wall["pebble-discrete"],
+        "overhead_pct": 100 * (wall["star-discrete"] / wall["pebble-discrete"] - 1),
+        "star_graph_s": star.timing["graph_s"],
+        "graph_share_pct": 100 * star.timing["graph_s"] / wall["star-discrete"],
+        "star_relabel_s": star.timing["relabel_s"], "pebble_relabel_s": pebble.timing["relabel_s"],
+    }  # fmt: skip
+    table = [
+        "| steps | labels | STAR wall s | PEBBLE wall s | STAR overhead | Q-hat (Eq. 11) share |",
+        "|---|---|---|---|---|---|",
+        f"| {args.steps} | {labels} | {row['star_wall_s']:.1f} | {row['pebble_wall_s']:.1f} | "
+        f"{row['overhead_pct']:+.1f}% | {row['graph_share_pct']:.2f}% |",
+    ]
+    _write("overhead", {"machine": _machine(), "args": vars(args), **row}, table)
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    p.add_argument(
+        "--part", choices=["speed", "graph", "learn", "overhead", "baseline"], required=True
+    )
+    p.add_argument("--resets", type=int, default=2000, help="resets per env (speed)")
+    p.add_argument("--graph-env", default="pbrl/Sokoban-Push-7x7-2-v0")
+    p.add_argument("--transitions", type=int, default=100_000, help="graph size (graph)")
+    p.add_argument("--steps", type=int, default=12_000, help="env steps per learning run")
+    p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    p.add_argument("--labels", type=int, nargs="+", default=[50, 100, 300, 500])
+    p.add_argument("--extra-envs", nargs="*", default=["pbrl/Sokoban-Push-6x6-1-v0"])
+    p.add_argument("--rounds", type=int, default=10, help="feedback rounds the labels are split in")
+    p.add_argument("--seed-steps", type=int, default=1000)
+    p.add_argument("--pretrain-steps", type=int, default=1000)
+    p.add_argument("--feedback-every", type=int, default=1000)
+    p.add_argument("--segment-length", type=int, default=50)
+    p.add_argument("--reward-updates", type=int, default=50)
+    p.add_argument("--hidden", type=int, nargs="+", default=[128, 128])
+    p.add_argument("--batch-size", type=int, default=64)
+    p.add_argument("--eval-episodes", type=int, default=30)
+    p.add_argument(
+        "--algos", nargs="+", default=["star-discrete", "pebble-discrete", "dqn-true"],
+        choices=["star-discrete", "pebble-discrete", "dqn-true"],
+    )  # fmt: skip
+    p.add_argument("--tag", default="learn", help="results go to results/sokoban_<tag>.*")
+    p.add_argument("--chunk", type=int, default=500, help="steps per alternation (overhead)")
+    args = p.parse_args()
+    if args.part == "speed":
+        bench_speed(args.resets)
+    elif args.part == "graph":
+        torch.set_num_threads(1)
+        bench_graph(args.graph_env, args.transitions)
+    elif args.part == "overhead":
+        bench_overhead(args)
+    elif args.part == "baseline":
+        bench_baseline(args)
+    else:
+        bench_learn(args)
+
+
+if __name__ == "__main__":
+    main()

@@ -239,3 +239,15 @@ def test_config_and_input_errors():
         g.add(np.zeros(3), 0, 0.0, np.zeros(3), terminated=False)
     with pytest.raises(ConfigError, match="empty"):
         g.sample(4, np.random.default_rng(0))
+
+
+def test_transitions_keep_their_own_reward_until_relabelled():
+    g = TransitionGraph((), np.int64, 1)
+    g.add(np.int64(0), 0, 1.0, np.int64(1), terminated=False)
+    g.add(np.int64(0), 0, 3.0, np.int64(2), terminated=False)  # same pair, another reward
+    batch = g.sample(64, np.random.default_rng(0))
+    assert set(batch["reward"].tolist()) == {1.0, 3.0}
+    g.value_iteration()  # Eq. (11) uses r-hat(s, a), the newest label of the pair
+    assert g.lookup(np.int64(0))[0][0] == pytest.approx(3.0)
+    g.relabel(lambda obs, act: np.full(len(obs), 5.0))
+    assert set(g.sample(16, np.random.default_rng(1))["reward"].tolist()) == {5.0}

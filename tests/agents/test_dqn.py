@@ -261,3 +261,13 @@ def test_load_without_env_needs_env_spec(tmp_path):
     cfg = agent.cfg.scaled((8, 8), 4)
     assert cfg.dqn.hidden_sizes == (8, 8) and cfg.dqn.batch_size == 4
     assert cfg.paper_scale().dqn.hidden_sizes == (1024, 1024)
+
+
+@pytest.mark.parametrize("env_id", ["FrozenLake-v1", "CliffWalking-v1", "Taxi-v4"])
+def test_star_runs_on_discrete_observation_envs(env_id):
+    env = _pref_env(env_id, labels=10)
+    cfg = _star_cfg(seed_steps=40, pretrain_steps=40, feedback_every=40)
+    agent = STARDQN(env, cfg, seed=0).learn(160)
+    assert env.num_queries == 10 and agent.memory.num_vertices > 1
+    obs, _ = env.reset(seed=0)
+    assert env.action_space.contains(agent.predict(obs))

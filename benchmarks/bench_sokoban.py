@@ -305,7 +305,7 @@ def main() -> None:
     p.add_argument("--transitions", type=int, default=100_000, help="graph size (graph)")
     p.add_argument("--steps", type=int, default=12_000, help="env steps per learning run")
     p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
-    p.add_argument("--labels", type=int, nargs="+", default=[50, 100, 300, 500])
+    p.add_argument("--labels", type=int, nargs="*", default=[50, 100, 300, 500])
     p.add_argument("--extra-envs", nargs="*", default=["pbrl/Sokoban-Push-6x6-1-v0"])
     p.add_argument("--rounds", type=int, default=10, help="feedback rounds the labels are split in")
     p.add_argument("--seed-steps", type=int, default=1000)

@@ -3,7 +3,8 @@
 For each example id this measures, on the current machine:
 
 - ``steps/s``: random-action ``env.step`` calls per second without rendering (episodes are
-  reset when they end; reset time is included);
+  reset when they end; reset time is included), per wall-clock second and per CPU second of
+  this process (the latter is less sensitive to other jobs on a shared machine);
 - ``render fps``: ``env.render()`` calls per second for ``render_mode="rgb_array"`` at the
   default 128 x 128, interleaved with steps (the cost of recording a labelling clip is
   ``1/steps + 1/fps`` per frame), with the default ``fast_render=True`` (no shadows,
@@ -55,32 +56,34 @@ def _shape(space: gym.Space) -> str:
     return repr(space)
 
 
-def steps_per_second(env: gym.Env, steps: int, seed: int = 0) -> float:
-    """Random-action steps per second (resets included)."""
+def steps_per_second(env: gym.Env, steps: int, seed: int = 0) -> tuple[float, float]:
+    """Random-action steps per wall-clock second and per CPU second of this process."""
     env.reset(seed=seed)
     env.action_space.seed(seed)
-    start = time.perf_counter()
+    start, cpu = time.perf_counter(), time.process_time()
     for _ in range(steps):
         _, _, terminated, truncated, _ = env.step(env.action_space.sample())
         if terminated or truncated:
             env.reset()
-    return steps / (time.perf_counter() - start)
+    return steps / (time.perf_counter() - start), steps / (time.process_time() - cpu)
 
 
-def render_fps(env: gym.Env, frames: int, seed: int = 0) -> tuple[float, tuple[int, ...]]:
-    """``render()`` calls per second, one random step between frames (steps not timed)."""
+def render_fps(env: gym.Env, frames: int, seed: int = 0) -> tuple[float, float, tuple[int, ...]]:
+    """``render()`` calls per wall-clock second and per CPU second (all of this process's
+    threads, llvmpipe's included), one random step between frames (steps not timed)."""
     env.reset(seed=seed)
     env.action_space.seed(seed)
     frame = env.render()  # the first frame creates the GL context
-    elapsed = 0.0
+    elapsed = cpu = 0.0
     for _ in range(frames):
         _, _, terminated, truncated, _ = env.step(env.action_space.sample())
         if terminated or truncated:
             env.reset()
-        start = time.perf_counter()
+        start, cpu_start = time.perf_counter(), time.process_time()
         frame = env.render()
         elapsed += time.perf_counter() - start
-    return frames / elapsed, tuple(np.shape(frame))
+        cpu += time.process_time() - cpu_start
+    return frames / elapsed, frames / cpu, tuple(np.shape(frame))
 
 
 def measure(env_id: str, steps: int, frames: int) -> dict[str, Any]:
@@ -94,8 +97,9 @@ def measure(env_id: str, steps: int, frames: int) -> dict[str, Any]:
         "action": _shape(env.action_space),
         "max_episode_steps": env.spec.max_episode_steps if env.spec else None,
         "make_s": round(make_s, 2),
-        "steps_per_s": round(steps_per_second(env, steps), 1),
     }
+    wall, per_cpu = steps_per_second(env, steps)
+    row.update(steps_per_s=round(wall, 1), steps_per_cpu_s=round(per_cpu, 1))
     env.close()
     for fast in (True, False):
         kwargs = {"render_mode": "rgb_array"}
@@ -106,9 +110,10 @@ def measure(env_id: str, steps: int, frames: int) -> dict[str, Any]:
         else:
             kwargs["fast_render"] = fast
         env = make(env_id, **kwargs)
-        fps, shape = render_fps(env, frames)
+        fps, fps_cpu, shape = render_fps(env, frames)
         env.close()
-        row["render_fps" if fast else "render_fps_full_quality"] = round(fps, 1)
+        name = "render_fps" if fast else "render_fps_full_quality"
+        row[name], row[f"{name}_per_cpu_s"] = round(fps, 1), round(fps_cpu, 1)
         row["frame"] = "x".join(map(str, shape))
     return row
 
@@ -119,17 +124,19 @@ def to_markdown(rows: list[dict[str, Any]], meta: dict[str, Any]) -> str:
         f"Measured {meta['date']} on {meta['machine']} ({meta['cpus']} CPUs, load average "
         f"{meta['load_before']} before the run), MUJOCO_GL={meta['mujoco_gl']}.",
         "Full quality: shadows, reflections and 4x anti-aliasing on (`fast_render=False`).",
+        "Per CPU-s: per second of CPU time used by this process (less sensitive to other load).",
         "",
-        "| suite | id | observation | action | steps/s | render fps (128x128) "
-        "| render fps, full quality | make (s) |",
-        "|---|---|---|---|---:|---:|---:|---:|",
+        "| suite | id | observation | action | steps/s | steps per CPU-s "
+        "| render fps (128x128) | frames per CPU-s | full-quality fps | make (s) |",
+        "|---|---|---|---|---:|---:|---:|---:|---:|---:|",
     ]
     for row in rows:
-        full = row.get("render_fps_full_quality", "")
+        full = row.get("render_fps_full_quality")
         lines.append(
             f"| {row['suite']} | `{row['id']}` | {row['obs']} | {row['action']} "
-            f"| {row['steps_per_s']:.0f} | {row['render_fps']:.0f} | {full and f'{full:.0f}'} "
-            f"| {row['make_s']:.1f} |"
+            f"| {row['steps_per_s']:.0f} | {row['steps_per_cpu_s']:.0f} "
+            f"| {row['render_fps']:.0f} | {row['render_fps_per_cpu_s']:.0f} "
+            f"| {'' if full is None else f'{full:.0f}'} | {row['make_s']:.1f} |"
         )
     return "\n".join(lines) + "\n"
 
@@ -159,7 +166,8 @@ def main() -> None:
             rows.append(row)
             print(
                 f"{env_id:32s} obs {row['obs']:22s} act {row['action']:20s} "
-                f"{row['steps_per_s']:8.0f} steps/s {row['render_fps']:6.0f} fps "
+                f"{row['steps_per_s']:8.0f} steps/s ({row['steps_per_cpu_s']:.0f} per CPU-s) "
+                f"{row['render_fps']:6.0f} fps ({row['render_fps_per_cpu_s']:.0f} per CPU-s) "
                 f"({row.get('render_fps_full_quality', '-')} fps full quality)",
                 flush=True,
             )

@@ -84,6 +84,11 @@ class AgentConfig:
     """Neighbour rank of the state-entropy reward."""
     log_every: int = 1000
     """Env steps between ``"train"`` logger events (averaged update info)."""
+    normalize_reward: bool = True
+    """Divide learned rewards by their std over the replay buffer (recomputed at every
+    relabelling; no shift, so terminal states keep value 0). PMR bounds the learned reward's
+    scale (segment-return margins of log((1-eps)/eps)), and TD3's fixed exploration noise and
+    policy gradient are sensitive to tiny reward scales."""
 
     def __post_init__(self) -> None:
         if self.backbone not in ("td3", "sac"):
@@ -224,6 +229,7 @@ class OffPolicyAgent:
         self.replay = ReplayBuffer(self.obs_dim, self.act_dim, self.cfg.buffer_size)
         self.entropy = StateEntropyReward(self.cfg.knn_k)
         self.rng = np.random.default_rng(seed)
+        self.reward_scale = 1.0
         self.num_steps = 0
         self.num_episodes = 0
         self.reward_learning_started = False
@@ -342,21 +348,30 @@ class OffPolicyAgent:
         """Overwrite every stored reward with the current reward model's prediction."""
         model = self.pref_env.reward_model
         self.replay.relabel(lambda o, a: model.relabel(o, self.to_env_action(a)), chunk=65536)
+        if self.cfg.normalize_reward and self.replay.size > 1:
+            std = float(self.replay.reward[: self.replay.size].std())
+            self.reward_scale = 1.0 / max(std, 1e-6)
+
+    def _sample(self, n: int) -> dict[str, torch.Tensor]:
+        batch = self.replay.sample(n, self.rng, self.device)
+        if self.reward_scale != 1.0:
+            batch["reward"] = batch["reward"] * self.reward_scale
+        return batch
 
     def _update(self) -> None:
-        batch = self.replay.sample(self.backbone.cfg.batch_size, self.rng, self.device)
+        batch = self._sample(self.backbone.cfg.batch_size)
         regularizer = None
         info: dict[str, float] = {}
-        if self.cfg.learned_reward and not self.reward_learning_started:
-            if self.cfg.pretrain_steps > 0:
-                particles = torch.from_numpy(self.replay.obs[: self.replay.size]).to(self.device)
-                batch["reward"] = self.entropy(batch["next_obs"], particles)
-        elif self.conservative is not None:
+        pretraining = self.cfg.learned_reward and not self.reward_learning_started
+        if pretraining and self.cfg.pretrain_steps > 0:
+            particles = torch.from_numpy(self.replay.obs[: self.replay.size]).to(self.device)
+            batch["reward"] = self.entropy(batch["next_obs"], particles)
+        if self.conservative is not None and not pretraining:
             star_cfg = self.conservative.cfg
             if self.num_steps % star_cfg.update_every == 0:
                 xi_batch = batch
                 if star_cfg.batch_size != self.backbone.cfg.batch_size:
-                    xi_batch = self.replay.sample(star_cfg.batch_size, self.rng, self.device)
+                    xi_batch = self._sample(star_cfg.batch_size)
                 info.update(self.conservative.update(xi_batch))
             sigma = getattr(self.backbone, "policy_std", None)
             regularizer = self.conservative.regularizer(self.backbone.kind, sigma)
@@ -381,6 +396,7 @@ class OffPolicyAgent:
             "rng": self.rng.bit_generator.state,
             "num_steps": self.num_steps,
             "num_episodes": self.num_episodes,
+            "reward_scale": self.reward_scale,
             "reward_learning_started": self.reward_learning_started,
             "preference": None if self.pref_env is None else self.pref_env.state_dict(),
         }
@@ -400,6 +416,7 @@ class OffPolicyAgent:
         self.entropy.rms.load_state_dict(d["entropy_rms"])
         self.rng.bit_generator.state = d["rng"]
         self.num_steps, self.num_episodes = int(d["num_steps"]), int(d["num_episodes"])
+        self.reward_scale = float(d.get("reward_scale", 1.0))
         self.reward_learning_started = bool(d["reward_learning_started"])
         if self.pref_env is not None and d["preference"] is not None:
             self.pref_env.load_state_dict(d["preference"])

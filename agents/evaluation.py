@@ -82,22 +82,26 @@ def evaluate(
     seed: int = 10_000,
     reward_model: Any = None,
     max_q_states: int = 10_000,
+    max_episode_steps: int = 10_000,
 ) -> EvalResult:
     """Run deterministic episodes on ``env`` (the true reward) and collect traces.
 
     Args:
-        agent: An agent with ``predict``, ``device`` and ``backbone`` (``q_value``,
-            ``policy_action``, ``cfg.gamma``).
+        agent: An agent with ``predict``; the Q diagnostics also need ``device`` and
+            ``backbone`` (``q_value``, ``policy_action``, ``cfg.gamma``).
         env: A plain env (not a PreferenceEnv, so no labels or segments are consumed).
         episodes: Episodes to run; episode ``i`` is reset with ``seed + i``.
         seed: Base reset seed.
         reward_model: Learned reward to score the visited steps with (``predict(obs, act)``);
             default: the agent's PreferenceEnv model if it has one.
         max_q_states: At most this many states feed the Q diagnostics.
+        max_episode_steps: Episodes are cut (as truncated) after this many steps, for envs
+            without a time limit.
     """
     if reward_model is None and getattr(agent, "pref_env", None) is not None:
         reward_model = agent.pref_env.reward_model
-    gamma = agent.backbone.cfg.gamma
+    backbone = getattr(agent, "backbone", None)  # Q diagnostics need an actor-critic
+    gamma = backbone.cfg.gamma if backbone is not None else 0.99
     horizon = int(math.ceil(math.log(0.01) / math.log(gamma))) if gamma < 1 else 10**9
     res = EvalResult()
     q_obs, q_true, q_learned = [], [], []
@@ -106,15 +110,14 @@ def evaluate(
         done, terminated = False, False
         o_list, a_list, r_list, success = [], [], [], None
         while not done:
-            o = np.asarray(obs, np.float32).reshape(-1)
-            act = agent.predict(o, deterministic=True)
+            act = agent.predict(obs, deterministic=True)
+            o_list.append(obs)
             obs, r, terminated, truncated, info = env.step(act)
-            o_list.append(o)
             a_list.append(act)
             r_list.append(float(r))
             if "success" in info:
                 success = max(float(info["success"]), success or 0.0)
-            done = terminated or truncated
+            done = terminated or truncated or len(r_list) >= max_episode_steps
         obs_arr, act_arr, r_true = np.stack(o_list), np.stack(a_list), np.asarray(r_list)
         if reward_model is not None:
             r_learned = np.asarray(reward_model.predict(obs_arr, act_arr), np.float64)
@@ -127,19 +130,26 @@ def evaluate(
         res.rewards_learned.append(r_learned)
         if success is not None:
             res.successes.append(success)
+        # states whose discounted return is observed to within 1% (gamma^horizon); episodes
+        # shorter than the horizon fall back to their first half (truncated reference)
         keep = len(r_true) if terminated else max(0, len(r_true) - horizon)
+        if keep == 0:
+            keep = len(r_true) // 2
         q_obs.append(obs_arr[:keep])
         q_true.append(discounted_returns(r_true, gamma)[:keep])
         q_learned.append(discounted_returns(r_learned, gamma)[:keep])
     all_obs = np.concatenate(q_obs)
-    if len(all_obs):
+    if len(all_obs) and backbone is not None:
         rng = np.random.default_rng(seed)
         idx = rng.permutation(len(all_obs))[:max_q_states]
         dev = agent.device
         o_t = torch.as_tensor(all_obs[idx], dtype=torch.float32, device=dev)
+        o_t = o_t.reshape(len(idx), -1)
         with torch.no_grad():
-            q = agent.backbone.q_value(o_t, agent.backbone.policy_action(o_t))
-        res.q_estimate = q.cpu().numpy().astype(np.float64)
+            q = backbone.q_value(o_t, backbone.policy_action(o_t))
+        # agents that rescale the learned reward report Q in the learned reward's units
+        scale = float(getattr(agent, "reward_scale", 1.0))
+        res.q_estimate = q.cpu().numpy().astype(np.float64) / scale
         res.q_true_discounted = np.concatenate(q_true)[idx]
         res.q_learned_discounted = np.concatenate(q_learned)[idx]
     return res

@@ -1,0 +1,327 @@
+"""The training run behind ``pbrl-gym train``: env, agent, schedule, logs, checkpoint, resume.
+
+A run writes to its output folder:
+
+* ``config.json``: the :class:`TrainSpec`, the agent configuration and the env spec;
+* ``metrics.jsonl``: one JSON object per event (``episode``, ``train``, ``feedback``, ``eval``);
+* ``checkpoint.pt``: agent, reward model and preference data (``agents.load`` reads it),
+  rewritten at every intermediate evaluation, on Ctrl-C and at the end;
+* ``train.rrd`` (``train-resume-N.rrd`` after resumes, same recording id): see
+  :mod:`pbrl_gym.viz`;
+* ``eval.json``: the final evaluation on the true reward.
+
+Example:
+    >>> import tempfile
+    >>> spec = TrainSpec(env="Pendulum-v1", algo="star", steps=300, feedback=20,
+    ...                  out=tempfile.mkdtemp(), hidden=32, batch=32, eval_episodes=1,
+    ...                  progress=False)
+    >>> summary = train(spec)
+    >>> sorted(k for k in summary if k.startswith("eval/return"))
+    ['eval/return_learned', 'eval/return_true', 'eval/return_true_std']
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import sys
+import time
+from dataclasses import dataclass, fields, replace
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import torch
+
+from agents import registry
+from agents.common.envs import make_base_env, make_env
+from agents.evaluation import evaluate
+from pbrl_gym.errors import ConfigError
+
+__all__ = ["TrainSpec", "ALGOS", "schedule_for", "train"]
+
+# algo name -> (registered continuous agent, overrides of its AgentConfig, env PMR margin or None
+# for no PreferenceEnv, registered discrete agent for Discrete action spaces).
+ALGOS: dict[str, tuple[str, dict[str, Any], float | None, str | None]] = {
+    "star": ("star", {}, 0.05, "star-discrete"),
+    "star-sac": ("star", {"backbone": "sac"}, 0.05, "star-discrete"),
+    "star-no-pmr": ("star", {}, 0.0, None),
+    "star-no-pr": ("star", {"star": None}, 0.05, None),
+    "star-no-both": ("star", {"star": None}, 0.0, None),
+    "pebble": ("pebble", {}, 0.0, "pebble-discrete"),
+    "sac-true": ("sac-true", {}, None, "dqn-true"),
+    "td3-true": ("td3-true", {}, None, "dqn-true"),
+}
+
+
+@dataclass(frozen=True)
+class TrainSpec:
+    """Options of one training run (the ``pbrl-gym train`` flags)."""
+
+    env: str = "HalfCheetah-v5"
+    """Env id: Gymnasium, ``dm_control/<domain>-<task>-v0``, any ``pbrl_gym.suites.make`` id."""
+    algo: str = "star"
+    """One of :data:`ALGOS`, or any registered agent name."""
+    steps: int = 30_000
+    """Total env steps."""
+    feedback: int = 100
+    """Label budget (preference queries)."""
+    seed: int = 0
+    """Seed of everything (agent, env resets, reward model, teacher)."""
+    out: str = "runs/star"
+    """Output folder."""
+    segment_length: int = 50
+    """Steps per preference segment."""
+    queries_per_feedback: int = 10
+    """Pairs per feedback round."""
+    feedback_every: int | None = None
+    """Steps between feedback rounds; None scales with ``steps`` (see :func:`schedule_for`)."""
+    seed_steps: int | None = None
+    """Random steps; None scales with ``steps``."""
+    pretrain_steps: int | None = None
+    """Unsupervised pre-training steps; None scales with ``steps``."""
+    reward_updates: int = 200
+    """Epochs per reward-model update."""
+    margin: float | None = None
+    """PMR margin override (default: the algo's, 0.05 for STAR, 0 for PEBBLE)."""
+    eta: float | None = None
+    """STAR regulariser weight override."""
+    beta: float | None = None
+    """STAR soft-max temperature override."""
+    hidden: int | None = None
+    """Hidden width override (two layers) for every network."""
+    batch: int | None = None
+    """Batch size override for every network."""
+    paper_scale: bool = False
+    """Use the paper's 2x1024 networks and batch 1024."""
+    eval_episodes: int = 5
+    """Episodes of the final evaluation (true reward)."""
+    eval_every: int | None = None
+    """Steps between intermediate 1-episode evaluations and checkpoints; None: ``steps // 10``."""
+    device: str = "cpu"
+    """Torch device."""
+    threads: int = 1
+    """Torch CPU threads (1 is fastest for these small networks on a shared machine)."""
+    rerun: bool = True
+    """Write a Rerun recording."""
+    progress: bool = True
+    """Show a progress bar."""
+
+    def __post_init__(self) -> None:
+        if self.steps < 1 or self.feedback < 0 or self.eval_episodes < 1:
+            raise ConfigError(
+                f"TrainSpec: expected steps >= 1, feedback >= 0, eval_episodes >= 1; got "
+                f"steps={self.steps}, feedback={self.feedback}, eval_episodes={self.eval_episodes}."
+            )
+
+
+def schedule_for(steps: int) -> dict[str, int]:
+    """PEBBLE's schedule scaled to a budget: 1000 random + 9000 pre-training steps and feedback
+    every 5000 steps at 100k steps and beyond, proportionally less for smaller budgets.
+
+    Example:
+        >>> schedule_for(100_000)
+        {'seed_steps': 1000, 'pretrain_steps': 9000, 'feedback_every': 5000}
+        >>> schedule_for(20_000)
+        {'seed_steps': 1000, 'pretrain_steps': 1000, 'feedback_every': 1000}
+    """
+    seed_steps = int(np.clip(steps // 20, 50, 1000))
+    pretrain = int(np.clip(steps // 10 - seed_steps, 0, 9000))
+    every = int(np.clip(steps // 20, 50, 5000))
+    return {"seed_steps": seed_steps, "pretrain_steps": pretrain, "feedback_every": every}
+
+
+def _agent_config(cls: type, spec: TrainSpec, overrides: dict[str, Any]) -> Any:
+    cfg = cls.default_config()
+    names = {f.name for f in fields(cfg)}
+    sched = schedule_for(spec.steps)
+    for key in sched:
+        if getattr(spec, key) is not None:
+            sched[key] = getattr(spec, key)
+    if not getattr(cfg, "learned_reward", True):
+        sched["pretrain_steps"] = 0
+    upd = {k: v for k, v in {**sched, **overrides}.items() if k in names}
+    if "queries_per_feedback" in names:
+        upd["queries_per_feedback"] = spec.queries_per_feedback
+    cfg = replace(cfg, **upd)
+    star = getattr(cfg, "star", None)
+    if star is not None and (spec.eta is not None or spec.beta is not None):
+        star = replace(star, eta=spec.eta if spec.eta is not None else star.eta,
+                       beta=spec.beta if spec.beta is not None else star.beta)  # fmt: skip
+        cfg = replace(cfg, star=star)
+    if spec.paper_scale and hasattr(cfg, "paper_scale"):
+        cfg = cfg.paper_scale()
+    if (spec.hidden or spec.batch) and hasattr(cfg, "scaled"):
+        hidden = (spec.hidden,) * 2 if spec.hidden else cfg.td3.hidden_sizes
+        cfg = cfg.scaled(hidden, spec.batch or cfg.td3.batch_size)
+    return cfg
+
+
+def _resolve(spec: TrainSpec, action_space: gym.Space) -> tuple[str, dict[str, Any], float | None]:
+    discrete = isinstance(action_space, gym.spaces.Discrete)
+    if spec.algo in ALGOS:
+        name, overrides, margin, discrete_name = ALGOS[spec.algo]
+        if discrete:
+            if discrete_name is None:
+                raise ConfigError(
+                    f"--algo {spec.algo}: no Discrete-action version; the env's action space "
+                    f"is {action_space}. Use one of "
+                    f"{sorted(k for k, v in ALGOS.items() if v[3])} or "
+                    f"{registry.algos_for('discrete')}."
+                )
+            name, overrides = discrete_name, {}
+    else:
+        cls = registry.get(spec.algo)
+        name, overrides = spec.algo, {}
+        margin = 0.05 if getattr(cls.default_config(), "learned_reward", True) else None
+    kind = "discrete" if discrete else "box"
+    if kind not in getattr(registry.get(name), "action_space_kinds", (kind,)):
+        raise ConfigError(
+            f"--algo {spec.algo} ({name}) does not support {kind} actions "
+            f"({action_space}); choose one of {registry.algos_for(kind)}."
+        )
+    if margin is not None and spec.margin is not None:
+        margin = spec.margin
+    return name, overrides, margin
+
+
+class _RunLogger:
+    """metrics.jsonl + Rerun + progress-bar postfix, as one agent logger."""
+
+    def __init__(self, out: str, rerun: Any, bar: Any) -> None:
+        self.file = open(os.path.join(out, "metrics.jsonl"), "a", encoding="utf-8")  # noqa: SIM115
+        self.rerun, self.bar = rerun, bar
+        self.postfix: dict[str, str] = {}
+        self.t0 = time.perf_counter()
+
+    def __call__(self, event: str, step: int, info: dict[str, float]) -> None:
+        row = {"event": event, "step": step, "time": round(time.perf_counter() - self.t0, 3)}
+        row.update({k: float(v) for k, v in info.items()})
+        self.file.write(json.dumps(row) + "\n")
+        if self.rerun is not None:
+            self.rerun(event, step, info)
+        if event == "episode":
+            self.postfix["return"] = f"{info['return_true']:.1f}"
+        elif event == "feedback":
+            self.postfix["labels"] = f"{info.get('labels', 0):.0f}"
+            self.postfix["acc"] = f"{info.get('accuracy', float('nan')):.2f}"
+        elif event == "eval":
+            self.postfix["eval"] = f"{info.get('eval/return_true', float('nan')):.1f}"
+        if self.bar is not None and event != "train":
+            self.bar.set_postfix(self.postfix, refresh=False)
+
+    def close(self) -> None:
+        self.file.close()
+
+
+def _evaluate(agent: Any, env: gym.Env, episodes: int, step: int, log: _RunLogger) -> dict:
+    res = evaluate(agent, env, episodes=episodes, seed=10_000 + step)
+    summary = res.summary()
+    log("eval", step, summary)
+    if log.rerun is not None:
+        log.rerun.log_reward_traces(step, res.rewards_learned, res.rewards_true)
+    return summary
+
+
+def train(spec: TrainSpec, resume: str | None = None) -> dict[str, float]:
+    """Run (or, with ``resume=DIR``, continue) a training run; returns the final evaluation.
+
+    Args:
+        spec: Run options; with ``resume`` only ``steps`` (if larger), ``progress``,
+            ``device`` and ``threads`` are taken from it, the rest from ``DIR/config.json``.
+        resume: Folder of a stopped run.
+
+    Raises:
+        ConfigError: Unknown algorithm, unsupported action space, or an invalid resume folder.
+    """
+    if resume is not None:
+        cfg_path = os.path.join(resume, "config.json")
+        ckpt_path = os.path.join(resume, "checkpoint.pt")
+        if not (os.path.exists(cfg_path) and os.path.exists(ckpt_path)):
+            raise ConfigError(
+                f"--resume {resume!r}: expected config.json and checkpoint.pt written by "
+                "pbrl-gym train in that folder."
+            )
+        with open(cfg_path, encoding="utf-8") as f:
+            saved = json.load(f)
+        spec = replace(
+            TrainSpec(**saved["spec"]), out=resume, progress=spec.progress,
+            device=spec.device, threads=spec.threads,
+            steps=max(spec.steps, saved["spec"]["steps"]) if spec.steps != TrainSpec.steps
+            else saved["spec"]["steps"],
+        )  # fmt: skip
+    torch.set_num_threads(spec.threads)
+    os.makedirs(spec.out, exist_ok=True)
+    probe = make_base_env(spec.env)
+    name, overrides, margin = _resolve(spec, probe.action_space)
+    probe.close()
+    preference = None
+    if margin is not None:
+        preference = {
+            "margin": margin, "max_feedback": spec.feedback,
+            "segment_length": spec.segment_length,
+            "queries_per_feedback": spec.queries_per_feedback,
+            "reward_updates": spec.reward_updates,
+        }  # fmt: skip
+    env_spec = {"env_id": spec.env, "preference": preference, "seed": spec.seed}
+    env = make_env(**env_spec)
+    eval_env = make_base_env(spec.env)
+    cls = registry.get(name)
+    if resume is not None:
+        agent = registry.load(os.path.join(spec.out, "checkpoint.pt"), env=env, device=spec.device)
+        recording_id = saved.get("recording_id")
+        rrd = f"train-resume-{saved.get('resumes', 0) + 1}.rrd"
+    else:
+        agent = cls(env, _agent_config(cls, spec, overrides), seed=spec.seed,
+                    device=spec.device, env_spec=env_spec)  # fmt: skip
+        recording_id, rrd = None, "train.rrd"
+    rerun = None
+    if spec.rerun:
+        from pbrl_gym.viz import RerunLogger
+
+        rerun = RerunLogger(os.path.join(spec.out, rrd), recording_id=recording_id)
+        recording_id = rerun.recording_id
+    meta = {
+        "spec": dataclasses.asdict(spec), "algo": name, "agent_config": agent.cfg.to_dict(),
+        "env_spec": env_spec, "recording_id": recording_id,
+        "resumes": (saved.get("resumes", 0) + 1) if resume is not None else 0,
+    }  # fmt: skip
+    with open(os.path.join(spec.out, "config.json"), "w", encoding="utf-8") as f:
+        json.dump(meta, f, indent=2, default=str)
+    bar = None
+    if spec.progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=spec.steps, initial=agent.num_steps, desc=f"{spec.algo} {spec.env}",
+                   unit="step", mininterval=0.5, file=sys.stderr)  # fmt: skip
+    log = _RunLogger(spec.out, rerun, bar)
+    ckpt = os.path.join(spec.out, "checkpoint.pt")
+    every = spec.eval_every or max(spec.steps // 10, 1)
+    try:
+        while agent.num_steps < spec.steps:
+            target = min(spec.steps, (agent.num_steps // every + 1) * every)
+            agent.learn(target, logger=log, progress=bar)
+            if agent.num_steps < spec.steps:
+                _evaluate(agent, eval_env, 1, agent.num_steps, log)
+                agent.save(ckpt)
+    except KeyboardInterrupt:
+        agent.save(ckpt)
+        print(f"\nstopped at step {agent.num_steps}; continue with: pbrl-gym train --resume "
+              f"{spec.out}", file=sys.stderr)  # fmt: skip
+        raise
+    finally:
+        if bar is not None:
+            bar.close()
+    summary = _evaluate(agent, eval_env, spec.eval_episodes, agent.num_steps, log)
+    summary.update(steps=float(agent.num_steps))
+    pref = getattr(agent, "pref_env", None)
+    if pref is not None:
+        summary.update(labels=float(pref.num_feedback), queries=float(pref.num_queries))
+    agent.save(ckpt)
+    with open(os.path.join(spec.out, "eval.json"), "w", encoding="utf-8") as f:
+        json.dump(summary, f, indent=2)
+    log.close()
+    if rerun is not None:
+        rerun.close()
+    return summary

@@ -1,0 +1,126 @@
+"""The off-policy PbRL loop: schedule, relabelling, checkpoints and resume."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+
+import agents
+from agents import PEBBLE, STAR, AgentConfig, SACTrue
+from agents.base import find_preference_env
+from pbrl_gym import PreferenceEnv, ScriptedTeacher
+from pbrl_gym.errors import ConfigError, SpaceError
+
+
+@pytest.fixture(autouse=True, scope="module")
+def _one_thread():
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)
+
+
+def _env(seed=0, max_feedback=30):
+    return PreferenceEnv(gym.make("Pendulum-v1"), segment_length=10, teacher=ScriptedTeacher(),
+                         max_feedback=max_feedback, reward_updates=5, seed=seed)  # fmt: skip
+
+
+def _cfg(cls, **kw):
+    base = dict(seed_steps=50, pretrain_steps=50, feedback_every=100)
+    base.update(kw)
+    return cls.default_config().scaled((32,), 32, **base)
+
+
+def test_schedule_feedback_rounds_and_relabel():
+    env = _env()
+    events = []
+    agent = STAR(env, _cfg(STAR), seed=0)
+    agent.learn(350, logger=lambda e, s, i: events.append((e, s, dict(i))))
+    fb = [(s, i) for e, s, i in events if e == "feedback"]
+    assert [s for s, _ in fb] == [100, 200, 300]  # learn_start = 100, then every 100
+    assert env.num_queries == 30 and fb[-1][1]["labels"] == env.num_feedback
+    # the whole buffer carries the latest reward model's rewards
+    n = agent.replay.size
+    expected = env.reward_model.relabel(
+        agent.replay.obs[:n], agent.to_env_action(agent.replay.act[:n])
+    )
+    np.testing.assert_allclose(agent.replay.reward[:n], expected, rtol=1e-5, atol=1e-6)
+    assert agent.conservative is not None
+
+
+def test_relabel_changes_rewards_after_feedback():
+    env = _env()
+    agent = PEBBLE(env, _cfg(PEBBLE), seed=0)
+    agent.learn(99)
+    before = agent.replay.reward[: agent.replay.size].copy()
+    agent.learn(101)  # the first feedback round happens at step 100
+    assert env.num_feedback > 0
+    after = agent.replay.reward[: len(before)]
+    assert not np.allclose(before, after)
+
+
+def test_checkpoint_resume_matches_uninterrupted_run(tmp_path):
+    straight = STAR(_env(), _cfg(STAR), seed=0).learn(260)
+    first = STAR(_env(), _cfg(STAR), seed=0).learn(180)
+    path = tmp_path / "ckpt.pt"
+    first.save(path)
+    resumed = agents.load(path, env=_env())
+    assert isinstance(resumed, STAR)
+    assert resumed.num_steps == 180 and resumed.replay.size == 180
+    assert resumed.pref_env.num_queries == first.pref_env.num_queries == 10
+    obs = np.zeros((4, 3), np.float32)
+    np.testing.assert_array_equal(resumed.predict(obs), first.predict(obs))
+    resumed.learn(260)
+    # labels are not spent twice: the resumed run asked exactly what the straight run asked
+    assert resumed.pref_env.num_queries == straight.pref_env.num_queries == 20
+    assert resumed.num_steps == 260
+
+
+def test_load_without_env_uses_env_spec(tmp_path):
+    from agents.common.envs import make_env
+
+    spec = {"env_id": "Pendulum-v1", "preference": {"segment_length": 10, "max_feedback": 10,
+            "reward_updates": 2}, "seed": 0}  # fmt: skip
+    agent = PEBBLE(make_env(**spec), _cfg(PEBBLE), seed=0, env_spec=spec).learn(120)
+    agent.save(tmp_path / "a.pt")
+    back = agents.load(tmp_path / "a.pt")
+    assert back.num_steps == 120 and back.pref_env.num_feedback == agent.pref_env.num_feedback
+    agent2 = PEBBLE(_env(), _cfg(PEBBLE), seed=0)
+    agent2.save(tmp_path / "b.pt")
+    with pytest.raises(ConfigError, match="pass env="):
+        agents.load(tmp_path / "b.pt")
+
+
+def test_same_seed_same_result():
+    a = SACTrue(gym.make("Pendulum-v1"), _cfg(SACTrue, pretrain_steps=0), seed=1).learn(120)
+    b = SACTrue(gym.make("Pendulum-v1"), _cfg(SACTrue, pretrain_steps=0), seed=1).learn(120)
+    obs = np.ones((2, 3), np.float32)
+    np.testing.assert_array_equal(a.predict(obs), b.predict(obs))
+    np.testing.assert_array_equal(a.replay.reward[:120], b.replay.reward[:120])
+
+
+def test_true_reward_agent_stores_true_reward():
+    agent = SACTrue(_env(), _cfg(SACTrue, pretrain_steps=0), seed=0).learn(60)
+    np.testing.assert_array_equal(agent.replay.reward[:60], agent.replay.true_reward[:60])
+
+
+def test_errors():
+    with pytest.raises(ConfigError, match="expected a pbrl_gym.PreferenceEnv"):
+        STAR(gym.make("Pendulum-v1"), _cfg(STAR))
+    with pytest.raises(SpaceError, match="Box action space"):
+        SACTrue(gym.make("CartPole-v1"))
+    with pytest.raises(ConfigError, match="backbone='ppo'"):
+        AgentConfig(backbone="ppo")  # type: ignore[arg-type]
+    with pytest.raises(ConfigError, match="feedback_every=0"):
+        AgentConfig(feedback_every=0)
+
+
+def test_config_dict_roundtrip_and_paper_scale():
+    cfg = STAR.default_config()
+    assert AgentConfig.from_dict(cfg.to_dict()) == cfg
+    big = cfg.paper_scale()
+    assert big.td3.hidden_sizes == (1024, 1024) and big.star.batch_size == 1024
+    assert STAR.default_config().star.beta == 6.0 and STAR.default_config().star.eta == 0.1
+    assert find_preference_env(gym.wrappers.ClipAction(_env())) is not None

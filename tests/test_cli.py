@@ -1,0 +1,80 @@
+from __future__ import annotations
+
+import json
+
+import pytest
+import torch
+
+from pbrl_gym.cli import main
+from tests.test_viz import read_rrd
+
+
+@pytest.fixture(autouse=True, scope="module")
+def _one_thread():
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)
+
+
+TINY = ["--hidden", "16", "--batch", "16", "--eval-episodes", "1", "--segment-length", "10",
+        "--feedback", "20", "--reward-updates", "5", "--no-progress"]  # fmt: skip
+
+
+def test_train_writes_all_outputs_and_resumes(tmp_path, capsys):
+    out = tmp_path / "run"
+    rc = main(["train", "--env", "Pendulum-v1", "--steps", "300", "--out", str(out), *TINY])
+    assert rc == 0
+    for name in ("config.json", "metrics.jsonl", "checkpoint.pt", "eval.json", "train.rrd"):
+        assert (out / name).exists(), name
+    assert "eval/return_true" in capsys.readouterr().out
+    rows = [json.loads(line) for line in (out / "metrics.jsonl").read_text().splitlines()]
+    events = {r["event"] for r in rows}
+    assert {"episode", "feedback", "eval"} <= events
+    summary = json.loads((out / "eval.json").read_text())
+    assert summary["steps"] == 300 and summary["queries"] == 20
+    data = read_rrd(out / "train.rrd")
+    for path in (
+        "reward/learned",
+        "reward/true",
+        "episode/return_true",
+        "episode/return_learned",
+        "q/estimate",
+        "q/true_discounted",
+        "reward_model/accuracy",
+        "feedback/labels",
+    ):
+        assert path in data, path  # fmt: skip
+    assert len(data["reward/true"]) >= 200  # one evaluation episode of Pendulum, per step
+    config = json.loads((out / "config.json").read_text())
+    assert config["algo"] == "star" and config["agent_config"]["star"]["beta"] == 6.0
+
+    rc = main(["train", "--resume", str(out), "--steps", "400", "--no-progress"])
+    assert rc == 0
+    summary = json.loads((out / "eval.json").read_text())
+    assert summary["steps"] == 400 and summary["queries"] == 20  # budget not spent twice
+    assert (out / "train-resume-1.rrd").exists()
+
+
+def test_train_sac_true_and_errors(tmp_path, capsys):
+    out = tmp_path / "true"
+    args = ["train", "--env", "Pendulum-v1", "--algo", "sac-true", "--steps", "120"]
+    assert main([*args, "--out", str(out), *TINY]) == 0
+    assert "labels" not in json.loads((out / "eval.json").read_text())
+    assert main(["train", "--algo", "nope", "--out", str(tmp_path / "x"), *TINY]) == 2
+    assert "Unknown algorithm 'nope'" in capsys.readouterr().err
+    assert main(["train", "--resume", str(tmp_path / "missing"), "--no-progress"]) == 2
+
+
+def test_train_dispatches_discrete_envs_to_discrete_agents(tmp_path):
+    out = tmp_path / "disc"
+    rc = main(["train", "--env", "CartPole-v1", "--steps", "150", "--out", str(out), *TINY])
+    assert rc == 0
+    assert json.loads((out / "config.json").read_text())["algo"] == "star-discrete"
+
+
+def test_demo_still_available(capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["demo", "--help"])
+    assert exc.value.code == 0
+    assert "--labels" in capsys.readouterr().out

@@ -1,0 +1,55 @@
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+
+from pbrl_gym.errors import ConfigError
+from pbrl_gym.viz import RerunLogger
+
+
+def read_rrd(path) -> dict[str, list[float]]:
+    """Entity path -> all scalar values logged to it (helper shared with test_cli)."""
+    from rerun.chunk import RrdReader
+
+    out: dict[str, list[float]] = {}
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        for chunk in RrdReader(str(path)).stream():
+            if chunk.entity_path.startswith("/__"):
+                continue
+            rb = chunk.to_record_batch()
+            if "Scalars:scalars" not in rb.schema.names:
+                continue
+            vals = [v[0] for v in rb.column("Scalars:scalars").to_pylist()]
+            out.setdefault(chunk.entity_path.lstrip("/"), []).extend(vals)
+    return out
+
+
+def test_logger_writes_documented_entity_paths(tmp_path):
+    path = tmp_path / "run.rrd"
+    with RerunLogger(path) as log:
+        log("episode", 10, {"return_true": 3.0, "return_learned": 1.5, "length": 10})
+        log("feedback", 20, {"accuracy": 0.9, "loss": 0.3, "labels": 10})
+        log("eval", 30, {"q/estimate": 5.0, "q/true_discounted": 4.0})
+        log("train", 30, {"critic_loss": 0.5})
+        log.log_reward_traces(30, [np.array([0.1, 0.2]), np.array([0.3])], [[1.0, 2.0], [3.0]])
+    data = read_rrd(path)
+    assert data["episode/return_true"] == [3.0] and data["episode/return_learned"] == [1.5]
+    assert data["reward_model/accuracy"] == [0.9] and data["feedback/labels"] == [10.0]
+    assert data["q/estimate"] == [5.0] and data["q/true_discounted"] == [4.0]
+    assert data["train/critic_loss"] == [0.5]
+    assert data["reward/true"] == [1.0, 2.0, 3.0]
+    assert data["reward/learned"] == pytest.approx([0.1, 0.2, 0.3])
+
+
+def test_reward_traces_shape_mismatch(tmp_path):
+    with RerunLogger(tmp_path / "a.rrd") as log:
+        with pytest.raises(ConfigError, match="same length"):
+            log.log_reward_traces(0, [[0.1]], [[1.0, 2.0]])
+
+
+def test_path_must_end_in_rrd(tmp_path):
+    with pytest.raises(ConfigError, match="ending in '.rrd'"):
+        RerunLogger(tmp_path / "a.txt")

@@ -30,10 +30,18 @@ def _ignore_expected_warnings() -> None:
     warnings.filterwarnings("ignore", message=".*different from the unwrapped.*")
 
 
-def check_gymnasium(env: gym.Env) -> None:
-    """Gymnasium's ``check_env``; the render path is tested separately (no display here)."""
+def check_gymnasium(env: gym.Env, allowed: tuple[str, ...] = ()) -> None:
+    """Gymnasium's ``check_env``, failing on its warnings too (e.g. an observation outside the
+    space) except those matching ``allowed``; the render path is tested separately (there is no
+    display for ``"human"``)."""
     with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        for message in allowed:
+            warnings.filterwarnings("ignore", message=message)
         _ignore_expected_warnings()
+        warnings.filterwarnings("ignore", category=DeprecationWarning)
+        # Meta-World tasks whose goal has a fixed coordinate (docs/suites.md).
+        warnings.filterwarnings("ignore", message=".*maximum and minimum values are equal.*")
         check_env(env, skip_render_check=True)
 
 

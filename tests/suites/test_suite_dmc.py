@@ -105,6 +105,7 @@ def test_every_control_suite_task_passes_the_checker():
     assert len(ids) > 20
     for env_id in ids:
         env = make(env_id)
-        check_gymnasium(env)
+        # quadruped's and lqr's action bounds are the tasks' own: not [-1, 1].
+        check_gymnasium(env, allowed=(".*symmetric and normalized space.*",))
         assert_rollout_in_space(env, steps=20)
         env.close()

@@ -115,7 +115,9 @@ def test_two_envs_with_the_same_seed_agree():
 )
 def test_other_families_pass_the_checker_and_render(env_id):
     env = make(env_id)
-    check_gymnasium(env)
+    # Franka Kitchen's raw env reuses its observation dicts (the inner passive checker says so);
+    # the flat observations returned here are fresh arrays, which check_env asserts.
+    check_gymnasium(env, allowed=(".*share an object.*",))
     assert_rollout_in_space(env, steps=10)
     env.close()
     env = make(env_id, render_mode="rgb_array")

@@ -199,6 +199,8 @@ class _RunLogger:
         row = {"event": event, "step": step, "time": round(time.perf_counter() - self.t0, 3)}
         row.update({k: float(v) for k, v in info.items()})
         self.file.write(json.dumps(row) + "\n")
+        if event != "train":
+            self.file.flush()
         if self.rerun is not None:
             self.rerun(event, step, info)
         if event == "episode":

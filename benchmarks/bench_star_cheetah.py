@@ -1,0 +1,111 @@
+"""Feedback efficiency of STAR vs PEBBLE vs sac-true (Table 1 layout), Q overestimation
+(Figure 5b) and, with ``--algos star,star-no-pmr,star-no-pr,star-no-both``, the ablation table
+(Table 3 layout).
+
+Every (algo, seed) is one ``pbrl-gym train`` run in its own process (one torch thread each);
+``--jobs`` of them run at once. Results (per-run ``eval.json`` and an aggregate JSON) go to
+``--out``; the table is printed and saved next to it as Markdown.
+
+Example:
+    python benchmarks/bench_star_cheetah.py --steps 100000 --seeds 0,1,2 --jobs 9
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import time
+
+import numpy as np
+
+__all__ = ["main"]
+
+
+def _run(env: str, algo: str, seed: int, steps: int, feedback: int, out: str, extra: list[str]):
+    cmd = [sys.executable, "-m", "pbrl_gym.cli", "train", "--env", env, "--algo", algo,
+           "--seed", str(seed), "--steps", str(steps), "--feedback", str(feedback),
+           "--out", out, "--no-progress", "--threads", "1", *extra]  # fmt: skip
+    log = open(out + ".log", "w")  # noqa: SIM115
+    return subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT), cmd
+
+
+def _table(results: dict, ref: str | None) -> str:
+    lines = ["| method | seeds | final true return (mean +- std) | normalised (/ sac-true) | "
+             "Q overestimation vs learned-reward return | s / 1k steps |",
+             "|---|---|---|---|---|---|"]  # fmt: skip
+    ref_mean = np.mean(results[ref]["returns"]) if ref in results else None
+    for algo, r in results.items():
+        rets = np.asarray(r["returns"])
+        norm = f"{rets.mean() / ref_mean:.3f}" if ref_mean and algo != ref else "-"
+        over = [o for o in r["overestimation"] if o is not None]
+        over_s = f"{np.mean(over):+.1f}%" if over else "-"
+        lines.append(
+            f"| {algo} | {len(rets)} | {rets.mean():.1f} +- {rets.std():.1f} | {norm} | "
+            f"{over_s} | {np.mean(r['sec_per_1k']):.1f} |"
+        )
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--env", default="dm_control/cheetah-run-v0")
+    p.add_argument("--algos", default="star,pebble,sac-true")
+    p.add_argument("--seeds", default="0,1,2")
+    p.add_argument("--steps", type=int, default=100_000)
+    p.add_argument("--feedback", type=int, default=100)
+    p.add_argument("--feedback-every", type=int, default=None)
+    p.add_argument("--jobs", type=int, default=3)
+    p.add_argument("--out", default="benchmarks/results/star_cheetah")
+    p.add_argument("--extra", default="", help="extra pbrl-gym train flags, space separated")
+    args = p.parse_args(argv)
+    algos, seeds = args.algos.split(","), [int(s) for s in args.seeds.split(",")]
+    extra = args.extra.split() if args.extra else []
+    if args.feedback_every:
+        extra += ["--feedback-every", str(args.feedback_every)]
+    os.makedirs(args.out, exist_ok=True)
+    queue = [(a, s) for s in seeds for a in algos]
+    running: list = []
+    t0 = time.time()
+    while queue or running:
+        while queue and len(running) < args.jobs:
+            a, s = queue.pop(0)
+            d = os.path.join(args.out, f"{a}-s{s}")
+            proc, cmd = _run(args.env, a, s, args.steps, args.feedback, d, extra)
+            running.append((proc, a, s, d))
+            print(f"[{time.time() - t0:6.0f}s] started {' '.join(cmd[2:])}", flush=True)
+        for item in list(running):
+            if item[0].poll() is not None:
+                running.remove(item)
+                print(f"[{time.time() - t0:6.0f}s] finished {item[1]} seed {item[2]} "
+                      f"(rc {item[0].returncode})", flush=True)  # fmt: skip
+        time.sleep(2)
+    results: dict = {}
+    for a in algos:
+        for s in seeds:
+            d = os.path.join(args.out, f"{a}-s{s}")
+            path = os.path.join(d, "eval.json")
+            if not os.path.exists(path):
+                print(f"missing {path}; see {d}.log")
+                continue
+            ev = json.load(open(path))
+            rows = [json.loads(x) for x in open(os.path.join(d, "metrics.jsonl"))]
+            r = results.setdefault(a, {"returns": [], "overestimation": [], "sec_per_1k": []})
+            r["returns"].append(ev["eval/return_true"])
+            r["overestimation"].append(ev.get("q/overestimation_pct"))
+            r["sec_per_1k"].append(1000 * rows[-1]["time"] / max(ev["steps"], 1))
+    table = _table(results, "sac-true")
+    header = (f"{args.env}, {args.steps} steps, {args.feedback} labels, seeds {args.seeds}, "
+              f"extra flags: {' '.join(extra) or '-'}")  # fmt: skip
+    print(header + "\n\n" + table)
+    with open(os.path.join(args.out, "summary.json"), "w") as f:
+        json.dump({"header": header, "results": results}, f, indent=2)
+    with open(os.path.join(args.out, "table.md"), "w") as f:
+        f.write(header + "\n\n" + table + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

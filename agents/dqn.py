@@ -38,7 +38,7 @@ from __future__ import annotations
 
 import os
 import time
-from dataclasses import asdict, dataclass, field, fields, replace
+from dataclasses import replace
 from typing import Any
 
 import gymnasium as gym
@@ -48,10 +48,10 @@ import torch
 from agents.base import find_preference_env
 from agents.common.entropy import StateEntropyReward
 from agents.common.targets import polyak_update
+from agents.discrete_config import DiscreteAgentConfig, DQNConfig
 from agents.discrete_losses import (
     QNets,
     RegularizedTDConfig,
-    TDConfig,
     in_sample_kl,
     regularized_td_loss,
     td_loss,
@@ -75,140 +75,6 @@ __all__ = [
 ]
 
 CHECKPOINT_FORMAT = 1
-
-
-@dataclass(frozen=True)
-class DQNConfig:
-    """DQN hyper-parameters (CPU-sized defaults; the paper's are in the field docs)."""
-
-    gamma: float = 0.99
-    """Discount (Table 8a: 0.99)."""
-    lr: float = 1e-3
-    """Adam learning rate (Table 8b: 3e-4, for 1e6-step runs)."""
-    batch_size: int = 256
-    """Transitions per gradient step (Table 8a: 1024)."""
-    hidden_sizes: tuple[int, ...] = (256, 256)
-    """Hidden widths of Q_theta (Table 8a: 1024, 1024)."""
-    tau: float = 0.01
-    """Polyak rate of the target network (Table 8a: 0.005, for 1e6-step runs)."""
-    target_update_every: int = 1
-    """Gradient steps between target updates (Table 8a: 2)."""
-    grad_clip: float = 10.0
-    """Max gradient norm."""
-    eps_start: float = 1.0
-    """Initial epsilon of the epsilon-greedy policy."""
-    eps_end: float = 0.05
-    """Final epsilon (also used by ``predict(deterministic=False)``)."""
-    eps_decay_steps: int = 20_000
-    """Env steps over which epsilon decays linearly."""
-    train_every: int = 1
-    """Env steps per gradient step."""
-    network: str = "mlp"
-    """``"mlp"`` on the flattened observation, or ``"cnn"`` for ``(H, W, C)`` Box observations
-    such as Sokoban's image (about 10x slower per update on a CPU)."""
-
-    def __post_init__(self) -> None:
-        TDConfig(self.gamma)
-        for name in ("batch_size", "target_update_every", "eps_decay_steps", "train_every"):
-            if getattr(self, name) < 1:
-                raise ConfigError(f"DQNConfig.{name}={getattr(self, name)}: expected >= 1.")
-        if not (0.0 <= self.eps_end <= self.eps_start <= 1.0):
-            raise ConfigError(
-                f"DQNConfig: expected 0 <= eps_end <= eps_start <= 1, got "
-                f"eps_start={self.eps_start}, eps_end={self.eps_end}."
-            )
-        if self.network not in ("mlp", "cnn"):
-            raise ConfigError(f"DQNConfig.network={self.network!r}: expected 'mlp' or 'cnn'.")
-        if not 0.0 < self.tau <= 1.0 or self.lr <= 0:
-            raise ConfigError(
-                f"DQNConfig: expected 0 < tau <= 1 and lr > 0, got {self.tau}, {self.lr}."
-            )
-
-
-@dataclass(frozen=True)
-class DiscreteAgentConfig:
-    """Everything a discrete agent needs besides the environment."""
-
-    dqn: DQNConfig = field(default_factory=DQNConfig)
-    """DQN hyper-parameters."""
-    eta: float = 0.1
-    """STAR's regulariser weight in Eq. (12) (Table 8b: 0.1); 0 turns STAR into PEBBLE."""
-    temperature: float = 1.0
-    """Temperature of STAR's reference policy softmax(Q-hat / temperature) over dA(s)."""
-    graph_batch_size: int = 32
-    """Transitions of the backward Q-hat sweep per gradient step (Table 8b: 32)."""
-    learned_reward: bool = True
-    """Learn from preferences (needs a PreferenceEnv with a teacher); False: true reward."""
-    buffer_size: int = 1_000_000
-    """Replay (graph) capacity in transitions (Table 8b: 1e6)."""
-    seed_steps: int = 1000
-    """Initial uniformly random steps; gradient steps start after them."""
-    pretrain_steps: int = 9000
-    """State-entropy pre-training steps after the seed steps (0 disables)."""
-    feedback_every: int = 5000
-    """Env steps between feedback rounds after the first (Table 8b: 5000)."""
-    queries_per_feedback: int | None = None
-    """Pairs per round; None uses the env's ``queries_per_feedback``."""
-    reset_q: bool = True
-    """Re-initialise Q_theta when reward learning starts (PEBBLE's critic reset)."""
-    knn_k: int = 5
-    """Neighbour rank of the state-entropy reward."""
-    entropy_particles: int = 2048
-    """Stored observations (drawn at random) the kNN entropy of a batch is measured against."""
-    log_every: int = 1000
-    """Env steps between ``"train"`` logger events."""
-
-    def __post_init__(self) -> None:
-        RegularizedTDConfig(self.dqn.gamma, self.eta, self.temperature)
-        for name in ("graph_batch_size", "buffer_size", "feedback_every", "knn_k", "log_every"):
-            if getattr(self, name) < 1:
-                raise ConfigError(
-                    f"DiscreteAgentConfig.{name}={getattr(self, name)}: expected >= 1."
-                )
-        for name in ("seed_steps", "pretrain_steps"):
-            if getattr(self, name) < 0:
-                raise ConfigError(
-                    f"DiscreteAgentConfig.{name}={getattr(self, name)}: expected >= 0."
-                )
-
-    @property
-    def learn_start(self) -> int:
-        """Step at which reward learning (and STAR's regularisation) starts."""
-        return self.seed_steps + (self.pretrain_steps if self.learned_reward else 0)
-
-    def paper_scale(self) -> DiscreteAgentConfig:
-        """The paper's sizes: 2x1024 Q-network, batch 1024 (Table 8a)."""
-        return self.scaled((1024, 1024), 1024)
-
-    def scaled(self, hidden_sizes: tuple[int, ...], batch_size: int) -> DiscreteAgentConfig:
-        """A copy with other Q-network widths and batch size."""
-        dqn = replace(self.dqn, hidden_sizes=tuple(hidden_sizes), batch_size=int(batch_size))
-        return replace(self, dqn=dqn)
-
-    def to_dict(self) -> dict[str, Any]:
-        """Plain-dict form for checkpoints."""
-        return asdict(self)
-
-    @classmethod
-    def from_dict(cls, d: dict[str, Any]) -> DiscreteAgentConfig:
-        """Inverse of :meth:`to_dict`."""
-        return _from_dict(cls, d)
-
-
-def _from_dict(cls: type, d: dict[str, Any]) -> Any:
-    names = {f.name for f in fields(cls)}
-    kwargs = {}
-    for k, v in d.items():
-        if k not in names:
-            raise ConfigError(
-                f"{cls.__name__}: unknown field {k!r}; expected one of {sorted(names)}"
-            )
-        if k == "dqn" and isinstance(v, dict):
-            v = _from_dict(DQNConfig, v)
-        elif isinstance(v, list):
-            v = tuple(v)
-        kwargs[k] = v
-    return cls(**kwargs)
 
 
 def _image_shape(space: gym.Space, network: str, who: str) -> tuple[int, ...] | None:

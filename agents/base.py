@@ -80,6 +80,8 @@ class AgentConfig:
     """Pairs per feedback round; None uses the env's ``queries_per_feedback``."""
     reset_critic: bool = True
     """Re-initialise the critic when reward learning starts (PEBBLE)."""
+    reset_actor: bool = False
+    """Also re-initialise the actor then (the pre-trained data is kept)."""
     knn_k: int = 5
     """Neighbour rank of the state-entropy reward."""
     log_every: int = 1000
@@ -332,6 +334,8 @@ class OffPolicyAgent:
             self.reward_learning_started = True
             if self.cfg.reset_critic and self.cfg.pretrain_steps > 0:
                 self.backbone.reset_critic()
+            if self.cfg.reset_actor and self.cfg.pretrain_steps > 0:
+                self.backbone.reset_actor()
         elif (t - start) % self.cfg.feedback_every != 0:
             return
         info = self.pref_env.request_feedback(self.cfg.queries_per_feedback)

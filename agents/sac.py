@@ -234,6 +234,13 @@ class SAC:
         info.update(a_info)
         return info
 
+    def reset_actor(self) -> None:
+        """Re-initialise the actor and its optimiser."""
+        with seeded_init(self.seed + 2 + self.updates):
+            actor = TanhGaussianActor(self.obs_dim, self.act_dim, self.cfg.hidden_sizes)
+        self.nets.actor = actor.to(self.device)
+        self.actor_opt = torch.optim.Adam(self.nets.actor.parameters(), lr=self.cfg.lr)
+
     def reset_critic(self) -> None:
         """Re-initialise critics, their target and optimiser (PEBBLE after pre-training)."""
         with seeded_init(self.seed + 1 + self.updates):

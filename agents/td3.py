@@ -53,6 +53,10 @@ class TD3Config:
     """Std of the Gaussian exploration noise; also the std of STAR's Gaussian policy view."""
     policy_delay: int = 2
     """Critic updates per actor and target update."""
+    preact_penalty: float = 1.0
+    """Weight of ``mean(relu(|x| - 2)^2)`` on the actor's pre-tanh outputs ``x``; keeps the tanh
+    out of saturation, where its gradient vanishes and a deterministic actor stays stuck at
+    the action bounds."""
 
     def __post_init__(self) -> None:
         for name in ("batch_size", "policy_delay"):
@@ -125,10 +129,13 @@ def actor_loss(
     With STAR the regulariser adds ``eta * KL(pi || pi_hat)`` (Eq. (10)); see
     :func:`agents.star.td3_policy_regularizer`.
     """
-    mean = nets.actor(batch["obs"])
+    pre = nets.actor.net(batch["obs"])
+    mean = torch.tanh(pre)
     q = nets.critic.min(batch["obs"], mean)
     loss = -q.mean()
-    info = {"actor_loss": loss.item()}
+    info = {"actor_loss": loss.item(), "saturation": (pre.abs() > 3.0).float().mean().item()}
+    if cfg.preact_penalty > 0:
+        loss = loss + cfg.preact_penalty * torch.relu(pre.abs() - 2.0).pow(2).mean()
     if regularizer is not None:
         reg, reg_info = regularizer(batch["obs"], {"mean": mean})
         loss = loss + reg
@@ -217,6 +224,14 @@ class TD3:
             polyak_update(self.nets.actor_target, self.nets.actor, self.cfg.tau)
             info.update(a_info)
         return info
+
+    def reset_actor(self) -> None:
+        """Re-initialise the actor, its target and optimiser."""
+        with seeded_init(self.seed + 2 + self.updates):
+            actor = DeterministicActor(self.obs_dim, self.act_dim, self.cfg.hidden_sizes)
+        actor = actor.to(self.device)
+        self.nets.actor, self.nets.actor_target = actor, copy.deepcopy(actor)
+        self.actor_opt = torch.optim.Adam(actor.parameters(), lr=self.cfg.lr)
 
     def reset_critic(self) -> None:
         """Re-initialise critics, their targets and optimiser (PEBBLE after pre-training)."""

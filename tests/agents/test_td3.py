@@ -96,3 +96,21 @@ def test_config_errors():
     with pytest.raises(ConfigError, match="policy_delay=0"):
         TD3Config(policy_delay=0)
     assert TD3Config().paper_scale().hidden_sizes == (1024, 1024)
+
+
+def test_preactivation_penalty_pulls_actor_out_of_saturation():
+    b = _batch()
+    td3 = TD3(3, 2, TD3Config(hidden_sizes=(16,), preact_penalty=1.0), seed=0)
+    with torch.no_grad():
+        td3.nets.actor.net[-1].bias.fill_(6.0)  # tanh(6) = 1: saturated
+    _, info = actor_loss(b, td3.nets, td3.cfg)
+    assert info["saturation"] == 1.0
+    loss, _ = actor_loss(b, td3.nets, td3.cfg)
+    loss.backward()
+    assert (td3.nets.actor.net[-1].bias.grad > 0).all()  # descent lowers the pre-activation
+    no_pen = TD3(3, 2, TD3Config(hidden_sizes=(16,), preact_penalty=0.0), seed=0)
+    with torch.no_grad():
+        no_pen.nets.actor.net[-1].bias.fill_(6.0)
+    loss, _ = actor_loss(b, no_pen.nets, no_pen.cfg)
+    loss.backward()
+    assert no_pen.nets.actor.net[-1].bias.grad.abs().max() < 1e-3  # vanished through tanh

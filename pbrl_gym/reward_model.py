@@ -24,6 +24,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from pbrl_gym._blas import single_threaded
 from pbrl_gym.errors import ConfigError
 from pbrl_gym.losses import pmr_loss
 from pbrl_gym.spaces import FeatureEncoder
@@ -217,7 +218,7 @@ class RewardModel:
         x[:, :d_obs] = obs_feat
         x[:, d_obs:-1] = act_feat
         x[:, -1] = 0.0
-        r = self._members_np(x) - self._absorbing_reward[:, None]
+        r = single_threaded(self._members_np, x) - self._absorbing_reward[:, None]
         mean = r.mean(axis=0)
         if return_std:
             return mean, r.std(axis=0)

@@ -6,7 +6,24 @@ import pytest
 import torch
 
 from pbrl_gym.cli import main
-from tests.test_viz import read_rrd
+
+
+def read_rrd(path) -> dict[str, list[float]]:
+    """Entity path -> all scalar values logged to it."""
+    import warnings
+
+    from rerun.chunk import RrdReader
+
+    out: dict[str, list[float]] = {}
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        for chunk in RrdReader(str(path)).stream():
+            rb = chunk.to_record_batch()
+            if chunk.entity_path.startswith("/__") or "Scalars:scalars" not in rb.schema.names:
+                continue
+            vals = [v[0] for v in rb.column("Scalars:scalars").to_pylist()]
+            out.setdefault(chunk.entity_path.lstrip("/"), []).extend(vals)
+    return out
 
 
 @pytest.fixture(autouse=True, scope="module")

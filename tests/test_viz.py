@@ -10,7 +10,7 @@ from pbrl_gym.viz import RerunLogger
 
 
 def read_rrd(path) -> dict[str, list[float]]:
-    """Entity path -> all scalar values logged to it (helper shared with test_cli)."""
+    """Entity path -> all scalar values logged to it."""
     from rerun.chunk import RrdReader
 
     out: dict[str, list[float]] = {}

@@ -150,11 +150,20 @@ def _agent_config(cls: type, spec: TrainSpec, overrides: dict[str, Any]) -> Any:
         star = replace(star, eta=spec.eta if spec.eta is not None else star.eta,
                        beta=spec.beta if spec.beta is not None else star.beta)  # fmt: skip
         cfg = replace(cfg, star=star)
+    elif star is None and "eta" in names:  # discrete STAR: the weight of Eq. (12)'s regulariser
+        if spec.beta is not None:
+            raise ConfigError(
+                f"--beta={spec.beta}: the soft-maximum temperature applies to continuous STAR "
+                "only; discrete agents back up a hard in-sample max (Eq. 11). Drop --beta."
+            )
+        if spec.eta is not None:
+            cfg = replace(cfg, eta=spec.eta)
     if spec.paper_scale and hasattr(cfg, "paper_scale"):
         cfg = cfg.paper_scale()
     if (spec.hidden or spec.batch) and hasattr(cfg, "scaled"):
-        hidden = (spec.hidden,) * 2 if spec.hidden else cfg.td3.hidden_sizes
-        cfg = cfg.scaled(hidden, spec.batch or cfg.td3.batch_size)
+        backbone = getattr(cfg, "td3", None) or cfg.dqn
+        hidden = (spec.hidden,) * 2 if spec.hidden else backbone.hidden_sizes
+        cfg = cfg.scaled(hidden, spec.batch or backbone.batch_size)
     return cfg
 
 

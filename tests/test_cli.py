@@ -90,6 +90,21 @@ def test_train_dispatches_discrete_envs_to_discrete_agents(tmp_path):
     assert json.loads((out / "config.json").read_text())["algo"] == "star-discrete"
 
 
+def test_discrete_train_takes_batch_and_eta_and_refuses_beta(tmp_path, capsys):
+    out = tmp_path / "disc2"
+    rc = main(["train", "--env", "CartPole-v1", "--steps", "150", "--out", str(out),
+               *TINY, "--batch", "32", "--eta", "0.5"])  # fmt: skip
+    assert rc == 0
+    cfg = json.loads((out / "config.json").read_text())
+    text = json.dumps(cfg)
+    assert '"eta": 0.5' in text and '"batch_size": 32' in text
+    capsys.readouterr()
+    rc = main(["train", "--env", "CartPole-v1", "--steps", "150", "--out", str(tmp_path / "b"),
+               "--beta", "3", *TINY])  # fmt: skip
+    assert rc == 2
+    assert "--beta=3.0: the soft-maximum temperature" in capsys.readouterr().err
+
+
 def test_demo_still_available(capsys):
     with pytest.raises(SystemExit) as exc:
         main(["demo", "--help"])

@@ -5,7 +5,7 @@ BIN := $(VENV)/bin
 export MUJOCO_GL ?= egl
 export PYOPENGL_PLATFORM ?= egl
 
-.PHONY: install demo test test-all lint bench
+.PHONY: install train demo test test-all lint bench
 
 # The stamp file makes installation idempotent: it reruns only when pyproject.toml changes.
 $(VENV)/.installed: pyproject.toml
@@ -16,6 +16,11 @@ $(VENV)/.installed: pyproject.toml
 	touch $@
 
 install: $(VENV)/.installed
+
+# The main job: STAR on HalfCheetah-v5 from 100 scripted preference labels (about 10 minutes on
+# 2 CPU cores); outputs in runs/star.
+train: install
+	$(BIN)/pbrl-gym train
 
 demo: install
 	$(BIN)/pbrl-gym demo

@@ -3,7 +3,7 @@
 Random actions score -1220 +- 306 on these Pendulum-v1 evaluation seeds (10 episodes); the
 thresholds sit ~1 std above that, which an agent whose reward, critic or actor update is broken
 does not reach in 8000 steps (measured: PEBBLE -278). STAR is tested on its SAC backbone
-here; on TD3 it is not reliable on Pendulum at this budget (see benchmarks/README_star.md).
+here; on TD3 it is not reliable on Pendulum at this budget (see benchmarks/README.md).
 """
 
 from __future__ import annotations

@@ -79,8 +79,7 @@ class PreferenceEnv(gym.Wrapper, gym.utils.RecordConstructorArgs, PreferenceAPI)
         buffer_capacity: int = 100_000,
         reward_config: RewardModelConfig | None = None,
     ) -> None:
-        gym.utils.RecordConstructorArgs.__init__(
-            self,
+        options = dict(
             segment_length=segment_length,
             ensemble_size=ensemble_size,
             margin=margin,
@@ -95,24 +94,10 @@ class PreferenceEnv(gym.Wrapper, gym.utils.RecordConstructorArgs, PreferenceAPI)
             buffer_capacity=buffer_capacity,
             reward_config=reward_config,
         )
+        gym.utils.RecordConstructorArgs.__init__(self, **options)
         gym.Wrapper.__init__(self, env)
         self.session = PreferenceSession(
-            env.observation_space,
-            env.action_space,
-            who="PreferenceEnv",
-            segment_length=segment_length,
-            ensemble_size=ensemble_size,
-            margin=margin,
-            sampler=sampler,
-            teacher=teacher,
-            feedback_every=feedback_every,
-            queries_per_feedback=queries_per_feedback,
-            max_feedback=max_feedback,
-            reward_updates=reward_updates,
-            store=store,
-            seed=seed,
-            buffer_capacity=buffer_capacity,
-            reward_config=reward_config,
+            env.observation_space, env.action_space, who="PreferenceEnv", **options
         )
         self._obs_feat: np.ndarray | None = None
 

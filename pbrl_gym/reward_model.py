@@ -31,6 +31,8 @@ from pbrl_gym.spaces import FeatureEncoder
 
 __all__ = ["RewardModelConfig", "EnsembleMLP", "RewardModel", "PairTensors"]
 
+_NOT_ABSORBING = np.zeros((1, 1), dtype=np.float32)
+
 
 @dataclass(frozen=True)
 class RewardModelConfig:
@@ -187,7 +189,10 @@ class RewardModel:
         m, _, width = self._np_w[0].shape
         h = x @ self._np_w0
         h += self._np_b0
-        h = np.ascontiguousarray(h.reshape(n, m, width).transpose(1, 0, 2))
+        if n == 1:
+            h = h.reshape(m, 1, width)
+        else:
+            h = np.ascontiguousarray(h.reshape(n, m, width).transpose(1, 0, 2))
         h = np.maximum(h, 0.01 * h)
         last = len(self._np_w) - 1
         for i in range(1, last + 1):
@@ -213,12 +218,16 @@ class RewardModel:
     ) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
         """Learned reward from encoded features ``(B, obs_dim)``, ``(B, act_dim)`` -> ``(B,)``."""
         n = obs_feat.shape[0]
-        x = np.empty((n, self.in_dim), dtype=np.float32)
-        d_obs = obs_feat.shape[1]
-        x[:, :d_obs] = obs_feat
-        x[:, d_obs:-1] = act_feat
-        x[:, -1] = 0.0
-        r = single_threaded(self._members_np, x) - self._absorbing_reward[:, None]
+        if n == 1:
+            x = np.concatenate((obs_feat, act_feat, _NOT_ABSORBING), axis=1, dtype=np.float32)
+        else:
+            x = np.concatenate(
+                (obs_feat, act_feat, np.zeros((n, 1), np.float32)), axis=1, dtype=np.float32
+            )
+        # One row is a matrix-vector product, cheaper than pinning the BLAS pool (~25 us); from
+        # a few rows on, OpenBLAS would split the products over busy cores (see pbrl_gym._blas).
+        raw = self._members_np(x) if n <= 2 else single_threaded(self._members_np, x)
+        r = raw - self._absorbing_reward[:, None]
         mean = r.mean(axis=0)
         if return_std:
             return mean, r.std(axis=0)

@@ -461,15 +461,9 @@ class DiscreteAgent:
     ) -> DiscreteAgent:
         """Rebuild an agent from :meth:`state_dict` output (used by ``agents.load``)."""
         if env is None:
-            spec = checkpoint.get("env_spec")
-            if spec is None:
-                raise ConfigError(
-                    f"{cls.__name__}.from_checkpoint: the checkpoint records no env_spec; "
-                    "pass env=... (built like the one the agent was trained on)."
-                )
-            from agents.common.envs import make_env
+            from agents.common.envs import env_from_checkpoint
 
-            env = make_env(**spec)
+            env = env_from_checkpoint(checkpoint, cls.__name__)
         agent = cls(
             env,
             DiscreteAgentConfig.from_dict(checkpoint["config"]),

@@ -16,7 +16,7 @@ from typing import Any
 import gymnasium as gym
 from gymnasium.wrappers import FlattenObservation
 
-__all__ = ["make_base_env", "make_env"]
+__all__ = ["make_base_env", "make_env", "env_from_checkpoint"]
 
 
 def make_base_env(env_id: str, env_kwargs: dict[str, Any] | None = None) -> gym.Env:
@@ -62,3 +62,24 @@ def make_env(
     t_kwargs = {"seed": seed, **(teacher or {})}
     kwargs = {"seed": seed, **preference}
     return PreferenceEnv(env, teacher=ScriptedTeacher(**t_kwargs), **kwargs)
+
+
+def env_from_checkpoint(checkpoint: dict[str, Any], who: str) -> gym.Env:
+    """Rebuild the training env from the ``env_spec`` a checkpoint records.
+
+    Args:
+        checkpoint: An agent's ``state_dict()`` output.
+        who: The agent class name, for the error message.
+
+    Raises:
+        ConfigError: If the checkpoint records no ``env_spec``.
+    """
+    from pbrl_gym.errors import ConfigError
+
+    spec = checkpoint.get("env_spec")
+    if spec is None:
+        raise ConfigError(
+            f"{who}.from_checkpoint: the checkpoint records no env_spec; "
+            "pass env=... (built like the one the agent was trained on)."
+        )
+    return make_env(**spec)

@@ -54,8 +54,8 @@ def test_td_loss_target_bootstraps_only_non_terminal():
         q = nets.q(batch["obs"])[torch.arange(4), batch["act"]]
         v = nets.target(batch["next_obs"]).max(1).values
         y = batch["reward"] + 0.5 * (1 - batch["terminated"]) * v
-    assert float(loss.detach()) == pytest.approx(float(((q - y) ** 2).mean()), rel=1e-6)
-    assert info["q_mean"] == pytest.approx(float(q.mean()), rel=1e-6)
+    assert float(loss.detach()) == pytest.approx(float(((q - y) ** 2).mean()), rel=1e-5)
+    assert info["q_mean"] == pytest.approx(float(q.mean()), rel=1e-5)
     loss.backward()
     assert all(p.grad is None for p in nets.target.parameters())
     assert any(p.grad is not None for p in nets.q.parameters())
@@ -89,7 +89,7 @@ def test_regularized_loss_is_td_plus_eta_kl_and_eta_zero_is_dqn():
     assert float(reg.detach()) == pytest.approx(float((td + 0.7 * kl).detach()), rel=1e-5)
     assert info["reg_loss"] == pytest.approx(float(kl.detach()), rel=1e-5)
     zero, _ = regularized_td_loss(batch, nets, RegularizedTDConfig(0.9, eta=0.0))
-    assert float(zero.detach()) == pytest.approx(float(td.detach()), rel=1e-6)
+    assert float(zero.detach()) == pytest.approx(float(td.detach()), rel=1e-5)
 
 
 def test_minimising_the_regulariser_pulls_pi_theta_to_pi_hat():

@@ -69,13 +69,20 @@ def test_gumbel_regression_limits():
 
 
 def test_gumbel_loss_masks_rows_without_next_action():
-    nets = ConservativeNets(QNet(1, 1, (8,)), QNet(1, 1, (8,)), ValueNet(1, (8,)))
-    batch = {"next_obs": torch.randn(4, 1), "next_act": torch.randn(4, 1),
-             "next_valid": torch.tensor([1.0, 0.0, 1.0, 0.0])}  # fmt: skip
+    # float64: exp(z) - z - 1 cancels for small z, so float32 sums agree only to ~1e-5
+    torch.manual_seed(0)
+    nets = ConservativeNets(*(m.double() for m in (QNet(1, 1, (8,)), QNet(1, 1, (8,)), ValueNet(1, (8,)))))
+    batch = {"next_obs": torch.randn(4, 1, dtype=torch.float64),
+             "next_act": torch.randn(4, 1, dtype=torch.float64),
+             "next_valid": torch.tensor([1.0, 0.0, 1.0, 0.0], dtype=torch.float64)}  # fmt: skip
     loss, _ = gumbel_value_loss(batch, nets, STARConfig())
     batch2 = {k: v[[0, 2]] for k, v in batch.items()}
     loss2, _ = gumbel_value_loss(batch2, nets, STARConfig())
-    assert loss.item() == pytest.approx(loss2.item(), rel=1e-6)
+    assert loss.item() == pytest.approx(loss2.item(), rel=1e-9)
+    # a broken mask (the invalid rows averaged in) moves the loss by far more than that
+    unmasked = dict(batch, next_valid=torch.ones(4, dtype=torch.float64))
+    loss_all, _ = gumbel_value_loss(unmasked, nets, STARConfig())
+    assert loss_all.item() != pytest.approx(loss2.item(), rel=1e-2)
 
 
 def _const_nets(q_val: float, v_val: float) -> ConservativeNets:

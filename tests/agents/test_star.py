@@ -71,7 +71,8 @@ def test_gumbel_regression_limits():
 def test_gumbel_loss_masks_rows_without_next_action():
     # float64: exp(z) - z - 1 cancels for small z, so float32 sums agree only to ~1e-5
     torch.manual_seed(0)
-    nets = ConservativeNets(*(m.double() for m in (QNet(1, 1, (8,)), QNet(1, 1, (8,)), ValueNet(1, (8,)))))
+    parts = (QNet(1, 1, (8,)), QNet(1, 1, (8,)), ValueNet(1, (8,)))
+    nets = ConservativeNets(*(m.double() for m in parts))
     batch = {"next_obs": torch.randn(4, 1, dtype=torch.float64),
              "next_act": torch.randn(4, 1, dtype=torch.float64),
              "next_valid": torch.tensor([1.0, 0.0, 1.0, 0.0], dtype=torch.float64)}  # fmt: skip

@@ -56,29 +56,38 @@ class LineWorld(gym.Env):
 
     Observation ``[x / goal]``; actions 0 (left) and 1 (right). The true reward is -1 per step
     (a cost), so the best policy reaches the goal as fast as possible and *seeks* termination.
+
+    With ``two_sided=True`` each reset draws the goal's side (``+1`` right, ``-1`` left), the
+    observation is ``[x / goal, side]`` and the episode ends at ``side * x >= goal``: no
+    constant action solves it, a policy has to read the side.
     """
 
     metadata = {"render_modes": []}
 
-    def __init__(self, goal: int = 6, max_steps: int = 30) -> None:
+    def __init__(self, goal: int = 6, max_steps: int = 30, two_sided: bool = False) -> None:
         self.goal = goal
         self.max_steps = max_steps
-        self.observation_space = gym.spaces.Box(-10.0, 10.0, (1,), np.float32)
+        self.two_sided = two_sided
+        dim = 2 if two_sided else 1
+        self.observation_space = gym.spaces.Box(-10.0, 10.0, (dim,), np.float32)
         self.action_space = gym.spaces.Discrete(2)
         self.x = 0
         self.t = 0
+        self.side = 1
 
     def _obs(self) -> np.ndarray:
-        return np.array([self.x / self.goal], dtype=np.float32)
+        obs = [self.x / self.goal, float(self.side)] if self.two_sided else [self.x / self.goal]
+        return np.array(obs, dtype=np.float32)
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
         self.x = 0
         self.t = 0
+        self.side = int(self.np_random.choice([-1, 1])) if self.two_sided else 1
         return self._obs(), {}
 
     def step(self, action):
         self.t += 1
-        self.x = max(self.x + (1 if int(action) == 1 else -1), -self.goal)
-        terminated = self.x >= self.goal
+        self.x = int(np.clip(self.x + (1 if int(action) == 1 else -1), -self.goal, self.goal))
+        terminated = self.side * self.x >= self.goal
         return self._obs(), -1.0, terminated, self.t >= self.max_steps and not terminated, {}

@@ -60,6 +60,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--jobs", type=int, default=3)
     p.add_argument("--out", default="benchmarks/results/star_cheetah")
     p.add_argument("--extra", default="", help="extra pbrl-gym train flags, space separated")
+    p.add_argument("--skip-existing", action="store_true",
+                   help="do not rerun runs whose eval.json exists (aggregate them)")  # fmt: skip
     args = p.parse_args(argv)
     algos, seeds = args.algos.split(","), [int(s) for s in args.seeds.split(",")]
     extra = args.extra.split() if args.extra else []
@@ -67,6 +69,10 @@ def main(argv: list[str] | None = None) -> int:
         extra += ["--feedback-every", str(args.feedback_every)]
     os.makedirs(args.out, exist_ok=True)
     queue = [(a, s) for s in seeds for a in algos]
+    if args.skip_existing:
+        done = {(a, s) for a, s in queue
+                if os.path.exists(os.path.join(args.out, f"{a}-s{s}", "eval.json"))}  # fmt: skip
+        queue = [q for q in queue if q not in done]
     running: list = []
     t0 = time.time()
     while queue or running:

@@ -12,21 +12,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-import torch
 
 import pbrl_gym
 from agents.dqn import PEBBLEDQN, STARDQN, DiscreteAgentConfig, DQNConfig
 from tests.helpers import LineWorld
 
 EVAL_SEEDS = range(100, 110)
-
-
-@pytest.fixture(autouse=True)
-def _one_torch_thread():
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
 
 
 def _returns(policy, seeds=EVAL_SEEDS):

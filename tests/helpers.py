@@ -59,18 +59,24 @@ class LineWorld(gym.Env):
 
     With ``two_sided=True`` each reset draws the goal's side (``+1`` right, ``-1`` left), the
     observation is ``[x / goal, side]`` and the episode ends at ``side * x >= goal``: no
-    constant action solves it, a policy has to read the side.
+    constant action solves it, a policy has to read the side. With ``continuous=True`` the
+    action is a ``Box(-1, 1, (1,))`` step length (``x += a``).
     """
 
     metadata = {"render_modes": []}
 
-    def __init__(self, goal: int = 6, max_steps: int = 30, two_sided: bool = False) -> None:
+    def __init__(
+        self, goal: int = 6, max_steps: int = 30, two_sided: bool = False, continuous: bool = False
+    ) -> None:
         self.goal = goal
         self.max_steps = max_steps
         self.two_sided = two_sided
+        self.continuous = continuous
         dim = 2 if two_sided else 1
         self.observation_space = gym.spaces.Box(-10.0, 10.0, (dim,), np.float32)
-        self.action_space = gym.spaces.Discrete(2)
+        self.action_space = (
+            gym.spaces.Box(-1.0, 1.0, (1,), np.float32) if continuous else gym.spaces.Discrete(2)
+        )
         self.x = 0
         self.t = 0
         self.side = 1
@@ -88,6 +94,10 @@ class LineWorld(gym.Env):
 
     def step(self, action):
         self.t += 1
-        self.x = int(np.clip(self.x + (1 if int(action) == 1 else -1), -self.goal, self.goal))
+        if self.continuous:
+            move = float(np.clip(np.asarray(action, np.float64).reshape(-1)[0], -1.0, 1.0))
+        else:
+            move = 1 if int(action) == 1 else -1
+        self.x = float(np.clip(self.x + move, -self.goal, self.goal))
         terminated = self.side * self.x >= self.goal
         return self._obs(), -1.0, terminated, self.t >= self.max_steps and not terminated, {}

@@ -6,6 +6,7 @@ episode. The learned reward must make reaching the end worth it (the core's abso
 handling) and the agent must read the side: only then does the greedy policy walk straight to
 the goal (return -6) on both sides. Uniformly random actions score about -26, any constant
 action -18 on average, and labels flipped by the teacher teach the agent to avoid the goal.
+Seeds 0-3 all learn it (both agents) within the 3000 steps used here.
 """
 
 from __future__ import annotations

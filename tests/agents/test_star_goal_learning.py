@@ -1,0 +1,65 @@
+"""STAR on its default TD3 backbone learns a continuous goal task from scripted preferences.
+
+Continuous two-sided LineWorld (tests/helpers.py): the goal lies 6 units left or right (the side
+is observed), the action is a step length in [-1, 1], every step costs -1 and reaching the goal
+ends the episode (30-step limit). Walking straight to the goal takes 7 steps with the actor's
+pre-activation penalty (|a| <= tanh(2) = 0.96); uniformly random actions score about -30, any
+constant action -18 on average. Learning it needs the whole pipeline: absorbing-state handling
+(seeking the end must pay), PMR reward learning, relabelling, TD3 with the Q_xi regulariser.
+Seeds 0-4 all reach the goal on both sides within 6000 steps (at 3000, two of them only on one).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+import pbrl_gym
+from agents import STAR
+from tests.helpers import LineWorld
+
+EVAL_SEEDS = range(100, 110)
+
+
+def _returns(policy, seeds=EVAL_SEEDS):
+    env, totals, sides = LineWorld(two_sided=True, continuous=True), [], set()
+    for seed in seeds:
+        obs, _ = env.reset(seed=seed)
+        sides.add(env.side)
+        total, done = 0.0, False
+        while not done:
+            obs, r, terminated, truncated, _ = env.step(policy(obs))
+            total, done = total + float(r), terminated or truncated
+        totals.append(total)
+    assert sides == {-1, 1}, "the evaluation must cover both sides"
+    return np.array(totals)
+
+
+def _train(eps_mistake=0.0, steps=6000):
+    env = pbrl_gym.PreferenceEnv(
+        LineWorld(two_sided=True, continuous=True), segment_length=8,
+        teacher=pbrl_gym.ScriptedTeacher(eps_mistake=eps_mistake, seed=0),
+        queries_per_feedback=20, max_feedback=100, reward_updates=50, seed=0,
+    )  # fmt: skip
+    cfg = STAR.default_config().scaled(
+        (64, 64), 64, seed_steps=300, pretrain_steps=300, feedback_every=300
+    )
+    assert cfg.backbone == "td3" and cfg.policy_regularization
+    agent = STAR(env, cfg, seed=0).learn(steps)
+    assert env.num_feedback == 100
+    return agent
+
+
+def test_baselines_of_the_task():
+    rng = np.random.default_rng(0)
+    assert _returns(lambda _: rng.uniform(-1, 1, 1), range(200)).mean() < -25.0
+    for a in (-1.0, 1.0):
+        assert _returns(lambda _, a=a: np.array([a])).mean() == -18.0
+
+
+def test_star_td3_reaches_the_goal_on_both_sides():
+    returns = _returns(_train().predict)
+    assert (returns >= -8.0).all(), returns
+
+
+def test_flipped_labels_do_not_learn_the_goal():
+    assert _returns(_train(eps_mistake=1.0).predict).mean() < -12.0

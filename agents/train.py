@@ -198,8 +198,9 @@ def _resolve(spec: TrainSpec, action_space: gym.Space) -> tuple[str, dict[str, A
 class _RunLogger:
     """metrics.jsonl + Rerun + progress-bar postfix, as one agent logger."""
 
-    def __init__(self, out: str, rerun: Any, bar: Any) -> None:
-        self.file = open(os.path.join(out, "metrics.jsonl"), "a", encoding="utf-8")  # noqa: SIM115
+    def __init__(self, out: str, rerun: Any, bar: Any, append: bool = False) -> None:
+        path = os.path.join(out, "metrics.jsonl")
+        self.file = open(path, "a" if append else "w", encoding="utf-8")  # noqa: SIM115
         self.rerun, self.bar = rerun, bar
         self.postfix: dict[str, str] = {}
         self.t0 = time.perf_counter()
@@ -235,6 +236,18 @@ def _evaluate(agent: Any, env: gym.Env, episodes: int, step: int, log: _RunLogge
     return summary
 
 
+def _clear_previous_run(out: str) -> None:
+    # A fresh run into a folder that holds an earlier run replaces it: mixing the two runs'
+    # metrics, or leaving a checkpoint that does not match the new config.json, would mislead.
+    names = ["checkpoint.pt", "eval.json", "metrics.jsonl"]
+    names += [n for n in os.listdir(out) if n.startswith("train-resume-") and n.endswith(".rrd")]
+    stale = [n for n in names if os.path.exists(os.path.join(out, n))]
+    for n in stale:
+        os.remove(os.path.join(out, n))
+    if stale:
+        print(f"{out}: replaced the earlier run's {', '.join(stale)} (use --resume to continue it)")
+
+
 def train(spec: TrainSpec, resume: str | None = None) -> dict[str, float]:
     """Run (or, with ``resume=DIR``, continue) a training run; returns the final evaluation.
 
@@ -264,6 +277,8 @@ def train(spec: TrainSpec, resume: str | None = None) -> dict[str, float]:
         )  # fmt: skip
     torch.set_num_threads(spec.threads)
     os.makedirs(spec.out, exist_ok=True)
+    if resume is None:
+        _clear_previous_run(spec.out)
     probe = make_base_env(spec.env)
     name, overrides, margin = _resolve(spec, probe.action_space)
     probe.close()
@@ -306,7 +321,7 @@ def train(spec: TrainSpec, resume: str | None = None) -> dict[str, float]:
 
         bar = tqdm(total=spec.steps, initial=agent.num_steps, desc=f"{spec.algo} {spec.env}",
                    unit="step", mininterval=0.5, file=sys.stderr)  # fmt: skip
-    log = _RunLogger(spec.out, rerun, bar)
+    log = _RunLogger(spec.out, rerun, bar, append=resume is not None)
     ckpt = os.path.join(spec.out, "checkpoint.pt")
     every = spec.eval_every or max(spec.steps // 10, 1)
     try:

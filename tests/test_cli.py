@@ -73,6 +73,21 @@ def test_train_writes_all_outputs_and_resumes(tmp_path, capsys):
     assert (out / "train-resume-1.rrd").exists()
 
 
+def test_fresh_run_into_a_used_folder_replaces_the_earlier_run(tmp_path, capsys):
+    out = tmp_path / "run"
+    args = ["train", "--env", "Pendulum-v1", "--out", str(out), *TINY]
+    assert main([*args, "--steps", "300"]) == 0
+    assert main(["train", "--resume", str(out), "--steps", "400", "--no-progress"]) == 0
+    assert (out / "train-resume-1.rrd").exists()
+    capsys.readouterr()
+    assert main([*args, "--steps", "200", "--seed", "1"]) == 0
+    assert "replaced the earlier run's checkpoint.pt" in capsys.readouterr().out
+    rows = [json.loads(line) for line in (out / "metrics.jsonl").read_text().splitlines()]
+    assert max(r["step"] for r in rows) == 200  # no rows of the earlier 400-step run
+    assert json.loads((out / "eval.json").read_text())["steps"] == 200
+    assert not (out / "train-resume-1.rrd").exists()
+
+
 def test_train_sac_true_and_errors(tmp_path, capsys):
     out = tmp_path / "true"
     args = ["train", "--env", "Pendulum-v1", "--algo", "sac-true", "--steps", "120"]

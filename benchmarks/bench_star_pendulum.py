@@ -8,6 +8,7 @@ every 2000 steps. A variant is a JSON object of overrides: top-level ``AgentConf
 
 Usage:
     python benchmarks/bench_star_pendulum.py --seeds 0 1
+    python benchmarks/bench_star_pendulum.py --diagnose --seeds 0   # TD3 vs SAC reward quality
     python benchmarks/bench_star_pendulum.py --variants '{"td3": {"exploration_noise": 0.3}}'
 
 Results go to ``benchmarks/results/star_pendulum.json`` (and are printed as a table).
@@ -21,6 +22,7 @@ import json
 import os
 import time
 
+import numpy as np
 import torch
 
 from agents import STAR, evaluate
@@ -41,8 +43,12 @@ DEFAULT_VARIANTS: dict[str, dict] = {
 }
 
 
-def run_variant(overrides: dict, seed: int, steps: int = 8000, every: int = 2000) -> list[float]:
-    """Train STAR with ``overrides`` and return the true evaluation return every ``every`` steps."""
+def run_variant(
+    overrides: dict, seed: int, steps: int = 8000, every: int = 2000, logger=None
+) -> list[float]:
+    """Train STAR with ``overrides`` and return the true evaluation return every ``every`` steps.
+
+    ``logger(agent, event, step, info)`` sees every agent event (``--diagnose`` uses it)."""
     over = dict(overrides)
     td3, star = over.pop("td3", {}), over.pop("star", {})
     labels, queries = over.pop("labels", 50), over.pop("queries", 10)
@@ -56,12 +62,26 @@ def run_variant(overrides: dict, seed: int, steps: int = 8000, every: int = 2000
     pref = {"max_feedback": labels, "queries_per_feedback": queries, "reward_updates": 100,
             "segment_length": 50}  # fmt: skip
     agent = STAR(make_env("Pendulum-v1", preference=pref, seed=seed), cfg, seed=seed)
+    log = None if logger is None else (lambda *a: logger(agent, *a))
     evals = []
     for stop in range(every, steps + 1, every):
-        agent.learn(stop)
+        agent.learn(stop, logger=log)
         res = evaluate(agent, make_env("Pendulum-v1"), episodes=10, seed=123)
         evals.append(round(res.summary()["eval/return_true"], 1))
     return evals
+
+
+def _diagnose(agent, event: str, step: int, info: dict) -> None:
+    # After each feedback round (and its relabelling): how well the learned reward over the whole
+    # replay buffer tracks the true reward, and how varied the last 1000 executed actions were.
+    if event != "feedback":
+        return
+    rep, n = agent.replay, agent.replay.size
+    corr = float(np.corrcoef(rep.reward[:n], rep.true_reward[:n])[0, 1])
+    recent = rep.act[max(0, n - 1000) : n]
+    print(f"  step {step}: labels {info['labels']:.0f}, corr(learned, true) over replay "
+          f"{corr:+.3f}, last 1000 actions mean {recent.mean():+.3f} std {recent.std():.3f}",
+          flush=True)  # fmt: skip
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -69,8 +89,20 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seeds", type=int, nargs="+", default=[0, 1])
     p.add_argument("--variants", nargs="*", default=None, help="JSON override objects")
     p.add_argument("--out", default="benchmarks/results/star_pendulum.json")
+    p.add_argument(
+        "--diagnose",
+        action="store_true",
+        help="TD3 vs SAC backbone: learned-reward quality after every feedback round",
+    )
     args = p.parse_args(argv)
     torch.set_num_threads(1)
+    if args.diagnose:
+        for name, over in (("TD3 (default)", {}), ("SAC", {"backbone": "sac"})):
+            for seed in args.seeds:
+                print(f"{name}, seed {seed}:", flush=True)
+                evals = run_variant(over, seed, steps=6000, logger=_diagnose)
+                print(f"  true return at 2k / 4k / 6k steps: {evals}", flush=True)
+        return 0
     variants = {v: json.loads(v) for v in args.variants} if args.variants else DEFAULT_VARIANTS
     rows = []
     for name, over in variants.items():

@@ -62,6 +62,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--extra", default="", help="extra pbrl-gym train flags, space separated")
     p.add_argument("--skip-existing", action="store_true",
                    help="do not rerun runs whose eval.json exists (aggregate them)")  # fmt: skip
+    p.add_argument("--report-only", action="store_true",
+                   help="run nothing; aggregate the runs found in --out")  # fmt: skip
     args = p.parse_args(argv)
     algos, seeds = args.algos.split(","), [int(s) for s in args.seeds.split(",")]
     extra = args.extra.split() if args.extra else []
@@ -73,6 +75,8 @@ def main(argv: list[str] | None = None) -> int:
         done = {(a, s) for a, s in queue
                 if os.path.exists(os.path.join(args.out, f"{a}-s{s}", "eval.json"))}  # fmt: skip
         queue = [q for q in queue if q not in done]
+    if args.report_only:
+        queue = []
     running: list = []
     t0 = time.time()
     while queue or running:

@@ -8,7 +8,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-__all__ = ["GenericTestEnv", "LineWorld"]
+__all__ = ["GenericTestEnv", "LineWorld", "two_sided_returns"]
 
 
 class GenericTestEnv(gym.Env):
@@ -101,3 +101,21 @@ class LineWorld(gym.Env):
         self.x = float(np.clip(self.x + move, -self.goal, self.goal))
         terminated = self.side * self.x >= self.goal
         return self._obs(), -1.0, terminated, self.t >= self.max_steps and not terminated, {}
+
+
+def two_sided_returns(policy: Callable[[np.ndarray], Any], seeds, continuous: bool = False):
+    """True returns of ``policy(obs) -> action`` on two-sided LineWorld, one episode per seed.
+
+    Checks that the seeds put the goal on both sides, so a constant action cannot pass.
+    """
+    env, totals, sides = LineWorld(two_sided=True, continuous=continuous), [], set()
+    for seed in seeds:
+        obs, _ = env.reset(seed=seed)
+        sides.add(env.side)
+        total, done = 0.0, False
+        while not done:
+            obs, r, terminated, truncated, _ = env.step(policy(obs))
+            total, done = total + float(r), terminated or truncated
+        totals.append(total)
+    assert sides == {-1, 1}, "the evaluation must cover both sides"
+    return np.array(totals)

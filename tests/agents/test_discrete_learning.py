@@ -16,23 +16,13 @@ import pytest
 
 import pbrl_gym
 from agents.dqn import PEBBLEDQN, STARDQN, DiscreteAgentConfig, DQNConfig
-from tests.helpers import LineWorld
+from tests.helpers import LineWorld, two_sided_returns
 
 EVAL_SEEDS = range(100, 110)
 
 
 def _returns(policy, seeds=EVAL_SEEDS):
-    env, totals, sides = LineWorld(two_sided=True), [], set()
-    for seed in seeds:
-        obs, _ = env.reset(seed=seed)
-        sides.add(env.side)
-        total, done = 0.0, False
-        while not done:
-            obs, r, terminated, truncated, _ = env.step(policy(obs))
-            total, done = total + float(r), terminated or truncated
-        totals.append(total)
-    assert sides == {-1, 1}, "the evaluation must cover both sides"
-    return np.array(totals)
+    return two_sided_returns(policy, seeds, continuous=False)
 
 
 def _train(cls, eps_mistake=0.0):

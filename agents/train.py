@@ -198,9 +198,9 @@ def _resolve(spec: TrainSpec, action_space: gym.Space) -> tuple[str, dict[str, A
 class _RunLogger:
     """metrics.jsonl + Rerun + progress-bar postfix, as one agent logger."""
 
-    def __init__(self, out: str, rerun: Any, bar: Any, append: bool = False) -> None:
-        path = os.path.join(out, "metrics.jsonl")
-        self.file = open(path, "a" if append else "w", encoding="utf-8")  # noqa: SIM115
+    def __init__(self, out: str, rerun: Any, bar: Any) -> None:
+        # Appends: a resumed run continues the file; a fresh run has removed it first.
+        self.file = open(os.path.join(out, "metrics.jsonl"), "a", encoding="utf-8")  # noqa: SIM115
         self.rerun, self.bar = rerun, bar
         self.postfix: dict[str, str] = {}
         self.t0 = time.perf_counter()
@@ -321,7 +321,7 @@ def train(spec: TrainSpec, resume: str | None = None) -> dict[str, float]:
 
         bar = tqdm(total=spec.steps, initial=agent.num_steps, desc=f"{spec.algo} {spec.env}",
                    unit="step", mininterval=0.5, file=sys.stderr)  # fmt: skip
-    log = _RunLogger(spec.out, rerun, bar, append=resume is not None)
+    log = _RunLogger(spec.out, rerun, bar)
     ckpt = os.path.join(spec.out, "checkpoint.pt")
     every = spec.eval_every or max(spec.steps // 10, 1)
     try:

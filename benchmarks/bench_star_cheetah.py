@@ -71,12 +71,12 @@ def main(argv: list[str] | None = None) -> int:
         extra += ["--feedback-every", str(args.feedback_every)]
     os.makedirs(args.out, exist_ok=True)
     queue = [(a, s) for s in seeds for a in algos]
-    if args.skip_existing:
+    if args.report_only:
+        queue = []
+    elif args.skip_existing:
         done = {(a, s) for a, s in queue
                 if os.path.exists(os.path.join(args.out, f"{a}-s{s}", "eval.json"))}  # fmt: skip
         queue = [q for q in queue if q not in done]
-    if args.report_only:
-        queue = []
     running: list = []
     t0 = time.time()
     while queue or running:

@@ -234,6 +234,7 @@ class OffPolicyAgent:
         self.reward_scale = 1.0
         self.num_steps = 0
         self.num_episodes = 0
+        self.longest_episode = 0
         self.reward_learning_started = False
         self._obs: np.ndarray | None = None
         self._reset_seed: int | None = self.seed
@@ -288,6 +289,7 @@ class OffPolicyAgent:
                 self._reset_seed = None
                 self._obs = np.asarray(obs, np.float32).reshape(-1)
                 self.replay.end_episode()
+                self.backbone.begin_episode(self._episode_horizon())
             if t < cfg.seed_steps:
                 a = self.rng.uniform(-1.0, 1.0, self.act_dim).astype(np.float32)
             else:
@@ -311,6 +313,7 @@ class OffPolicyAgent:
                 if "success" in info:
                     ep["success"] = float(info["success"])
                 log("episode", self.num_steps, {k: float(v) for k, v in ep.items()})
+                self.longest_episode = max(self.longest_episode, int(ep["length"]))
                 self._ep = {"return_learned": 0.0, "return_true": 0.0, "length": 0}
                 self._obs = None
             if self.num_steps > cfg.seed_steps:
@@ -325,6 +328,14 @@ class OffPolicyAgent:
             if progress is not None:
                 progress.update(1)
         return self
+
+    def _episode_horizon(self) -> int:
+        """Expected episode length: the env's limit, else the longest episode so far (1000)."""
+        spec = getattr(self.env, "spec", None)
+        limit = getattr(spec, "max_episode_steps", None)
+        if limit:
+            return int(limit)
+        return self.longest_episode if self.longest_episode >= 2 else 1000
 
     def _maybe_feedback(self, t: int, log: Logger) -> None:
         start = self.cfg.learn_start
@@ -400,6 +411,7 @@ class OffPolicyAgent:
             "rng": self.rng.bit_generator.state,
             "num_steps": self.num_steps,
             "num_episodes": self.num_episodes,
+            "longest_episode": self.longest_episode,
             "reward_scale": self.reward_scale,
             "reward_learning_started": self.reward_learning_started,
             "preference": None if self.pref_env is None else self.pref_env.state_dict(),
@@ -420,6 +432,7 @@ class OffPolicyAgent:
         self.entropy.rms.load_state_dict(d["entropy_rms"])
         self.rng.bit_generator.state = d["rng"]
         self.num_steps, self.num_episodes = int(d["num_steps"]), int(d["num_episodes"])
+        self.longest_episode = int(d.get("longest_episode", 0))
         self.reward_scale = float(d.get("reward_scale", 1.0))
         self.reward_learning_started = bool(d["reward_learning_started"])
         if self.pref_env is not None and d["preference"] is not None:

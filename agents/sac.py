@@ -191,6 +191,9 @@ class SAC:
     def actor(self) -> nn.Module:
         return self.nets.actor
 
+    def begin_episode(self, horizon: int | None = None) -> None:
+        """Nothing to restart: SAC samples its actions independently at every step."""
+
     @torch.no_grad()
     def act(self, obs: np.ndarray, deterministic: bool = False) -> np.ndarray:
         """Action in ``[-1, 1]^act_dim`` for ``obs (obs_dim,)`` or ``(B, obs_dim)``."""

@@ -22,6 +22,7 @@ import torch
 from torch import nn
 
 from agents.common.networks import DeterministicActor, TwinQ, seeded_init
+from agents.common.noise import ColoredNoise
 from agents.common.targets import polyak_update, td_target
 from pbrl_gym.errors import ConfigError
 
@@ -50,7 +51,16 @@ class TD3Config:
     noise_clip: float = 0.5
     """Clip of the target-policy smoothing noise."""
     exploration_noise: float = 0.1
-    """Std of the Gaussian exploration noise; also the std of STAR's Gaussian policy view."""
+    """Per-step std of the exploration noise; also the std of STAR's Gaussian policy view."""
+    noise_exponent: float = 0.0
+    """Spectral exponent of the exploration noise: 0 white (i.i.d. Gaussian, TD3's original and
+    the default), 1 pink, 2 red. Colored noise keeps the per-step ``N(0, std^2)`` marginal but
+    correlates consecutive steps (see ``agents.common.noise``; measured effect on STAR in
+    ``benchmarks/README.md``)."""
+    noise_seq_len: int | None = None
+    """Steps per pre-drawn colored-noise sequence (restarted at every episode), the longest
+    correlation horizon. None: one episode, i.e. the env's ``max_episode_steps`` or, for an env
+    without one, the longest episode seen so far (1000 before the first one ends)."""
     policy_delay: int = 2
     """Critic updates per actor and target update."""
     preact_penalty: float = 1.0
@@ -66,6 +76,11 @@ class TD3Config:
             raise ConfigError(
                 f"TD3Config: expected 0 < gamma <= 1 and 0 < tau <= 1; got gamma={self.gamma}, "
                 f"tau={self.tau}."
+            )
+        if self.noise_exponent < 0.0 or (self.noise_seq_len is not None and self.noise_seq_len < 2):
+            raise ConfigError(
+                f"TD3Config: expected noise_exponent >= 0 and noise_seq_len >= 2; got "
+                f"noise_exponent={self.noise_exponent}, noise_seq_len={self.noise_seq_len}."
             )
         if self.exploration_noise <= 0.0:
             raise ConfigError(
@@ -175,6 +190,10 @@ class TD3:
         self.critic_opt = torch.optim.Adam(critic.parameters(), lr=self.cfg.lr)
         self.generator = torch.Generator(self.device).manual_seed(seed)
         self.rng = np.random.default_rng(seed)
+        self.noise = ColoredNoise(
+            act_dim, self.cfg.exploration_noise, self.cfg.noise_exponent,
+            self.cfg.noise_seq_len or 1000, self.rng,
+        )  # fmt: skip
         self.updates = 0
         self.obs_dim, self.act_dim = obs_dim, act_dim
 
@@ -187,13 +206,27 @@ class TD3:
         """Std of the Gaussian policy view used by STAR's KL regulariser."""
         return self.cfg.exploration_noise
 
+    def begin_episode(self, horizon: int | None = None) -> None:
+        """Start a fresh exploration-noise sequence (the agent calls this at every reset).
+
+        Args:
+            horizon: Expected episode length, the sequence length unless the config fixes one.
+        """
+        self.noise.reset(self.cfg.noise_seq_len or horizon)
+
     @torch.no_grad()
     def act(self, obs: np.ndarray, deterministic: bool = False) -> np.ndarray:
-        """Action in ``[-1, 1]^act_dim`` for ``obs (obs_dim,)`` or ``(B, obs_dim)``."""
+        """Action in ``[-1, 1]^act_dim`` for ``obs (obs_dim,)`` or ``(B, obs_dim)``.
+
+        A single observation takes the next step of the (colored) noise stream; a batch, which
+        has no single time line, gets i.i.d. Gaussian noise of the same std per row."""
         o = torch.as_tensor(obs, dtype=torch.float32, device=self.device)
         a = self.nets.actor(o).cpu().numpy()
         if not deterministic:
-            a = a + self.rng.normal(0.0, self.cfg.exploration_noise, size=a.shape)
+            if a.ndim == 1:
+                a = a + self.noise.sample()
+            else:
+                a = a + self.rng.normal(0.0, self.cfg.exploration_noise, size=a.shape)
         return np.clip(a, -1.0, 1.0).astype(np.float32)
 
     @torch.no_grad()
@@ -251,6 +284,7 @@ class TD3:
             "critic_opt": self.critic_opt.state_dict(),
             "generator": self.generator.get_state(),
             "rng": self.rng.bit_generator.state,
+            "noise": self.noise.state_dict(),
             "updates": self.updates,
         }
 
@@ -264,4 +298,6 @@ class TD3:
         self.critic_opt.load_state_dict(d["critic_opt"])
         self.generator.set_state(d["generator"])
         self.rng.bit_generator.state = d["rng"]
+        if d.get("noise") is not None:
+            self.noise.load_state_dict(d["noise"])
         self.updates = int(d["updates"])

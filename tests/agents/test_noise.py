@@ -1,0 +1,135 @@
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+import torch
+
+from agents.common.noise import ColoredNoise, colored_noise
+from agents.td3 import TD3, TD3Config
+from pbrl_gym.errors import ConfigError
+
+
+def _lag1(x: np.ndarray) -> float:
+    """Mean lag-1 autocorrelation over the channels of ``x (channels, n)``."""
+    x = x - x.mean(-1, keepdims=True)
+    return float(np.mean((x[:, 1:] * x[:, :-1]).mean(-1) / x.var(-1)))
+
+
+def _spectral_slope(x: np.ndarray) -> float:
+    """Least-squares slope of log power against log frequency (zero frequency dropped)."""
+    power = (np.abs(np.fft.rfft(x, axis=-1)) ** 2).mean(0)[1:]
+    freqs = np.fft.rfftfreq(x.shape[-1])[1:]
+    return float(np.polyfit(np.log(freqs), np.log(power), 1)[0])
+
+
+@pytest.mark.parametrize("exponent", [0.0, 1.0, 2.0])
+def test_colored_noise_has_unit_variance_and_the_requested_spectrum(exponent):
+    x = colored_noise(exponent, (200, 1024), np.random.default_rng(0))
+    assert x.shape == (200, 1024)
+    np.testing.assert_allclose(x.std(-1), 1.0, rtol=1e-9)
+    np.testing.assert_allclose(x.mean(-1), 0.0, atol=1e-9)
+    assert _spectral_slope(x) == pytest.approx(-exponent, abs=0.1)
+
+
+def test_pink_noise_is_correlated_in_time_and_white_is_not():
+    rng = np.random.default_rng(1)
+    white, pink, red = (colored_noise(e, (100, 1000), rng) for e in (0.0, 1.0, 2.0))
+    assert abs(_lag1(white)) < 0.02
+    assert 0.4 < _lag1(pink) < _lag1(red)
+
+
+def test_stream_std_reset_and_resume():
+    noise = ColoredNoise(3, std=0.3, exponent=1.0, seq_len=50, rng=np.random.default_rng(2))
+    steps = np.stack([noise.sample() for _ in range(50 * 400)])  # 400 sequences
+    assert steps.shape == (20_000, 3)
+    np.testing.assert_allclose(steps.std(0), 0.3, rtol=0.05)
+    # A checkpoint mid-sequence resumes the same stream.
+    for _ in range(7):
+        noise.sample()
+    state, rng_state = noise.state_dict(), noise.rng.bit_generator.state
+    ahead = [noise.sample() for _ in range(60)]  # crosses into a new sequence
+    noise.rng.bit_generator.state = rng_state
+    noise.load_state_dict(state)
+    np.testing.assert_array_equal(np.stack(ahead), np.stack([noise.sample() for _ in range(60)]))
+    # reset() abandons the current sequence.
+    a = ColoredNoise(1, 1.0, 1.0, 50, np.random.default_rng(3))
+    b = ColoredNoise(1, 1.0, 1.0, 50, np.random.default_rng(3))
+    a.sample(), b.sample()
+    b.reset()
+    assert not np.array_equal(a.sample(), b.sample())
+
+
+def test_noise_errors():
+    rng = np.random.default_rng(0)
+    with pytest.raises(ConfigError, match="std > 0, got 0"):
+        ColoredNoise(1, 0.0, 1.0, 10, rng)
+    with pytest.raises(ConfigError, match="exponent >= 0, got -1"):
+        ColoredNoise(1, 1.0, -1.0, 10, rng)
+    with pytest.raises(ConfigError, match="seq_len >= 2, got 1"):
+        ColoredNoise(1, 1.0, 1.0, 1, rng)
+    with pytest.raises(ConfigError, match="noise_exponent=-0.5"):
+        TD3Config(noise_exponent=-0.5)
+
+
+def _executed_noise(cfg: TD3Config, steps: int, episode: int | None = None) -> np.ndarray:
+    """Exploration noise TD3 adds at a fixed observation (``act - pi(s)``), one row per step."""
+    torch.manual_seed(0)
+    td3 = TD3(2, 1, cfg, seed=0)
+    o = np.zeros(2, np.float32)
+    mean = td3.act(o, deterministic=True)
+    out = []
+    for t in range(steps):
+        if episode is not None and t % episode == 0:
+            td3.begin_episode()
+        out.append(td3.act(o) - mean)
+    return np.stack(out)[:, 0]
+
+
+def test_td3_explores_with_white_noise_by_default_and_pink_on_request():
+    # Small std so that clipping to [-1, 1] does not distort the measured noise.
+    pink = _executed_noise(
+        TD3Config(hidden_sizes=(8,), exploration_noise=0.05, noise_exponent=1.0), 4000, 1000
+    )
+    white = _executed_noise(TD3Config(hidden_sizes=(8,), exploration_noise=0.05), 4000)
+    assert TD3Config().noise_exponent == 0.0
+    assert pink.std() == pytest.approx(0.05, rel=0.15)
+    assert white.std() == pytest.approx(0.05, rel=0.1)
+    assert _lag1(pink[None]) > 0.4 and abs(_lag1(white[None])) < 0.1
+
+
+def test_td3_noise_stream_survives_a_checkpoint():
+    cfg = TD3Config(hidden_sizes=(8,), noise_exponent=1.0)
+    o = np.zeros(3, np.float32)
+    t1 = TD3(3, 2, cfg, seed=4)
+    for _ in range(10):
+        t1.act(o)
+    t2 = TD3(3, 2, cfg, seed=5)
+    t2.load_state_dict(t1.state_dict())
+    np.testing.assert_array_equal(
+        np.stack([t1.act(o) for _ in range(20)]), np.stack([t2.act(o) for _ in range(20)])
+    )
+
+
+def _agent(env):
+    from agents.base import AgentConfig, OffPolicyAgent
+
+    cfg = AgentConfig(learned_reward=False).scaled((8,), 8, seed_steps=10, pretrain_steps=0)
+    cfg = replace(cfg, td3=replace(cfg.td3, noise_exponent=1.0))
+    return OffPolicyAgent(env, cfg, seed=0)
+
+
+def test_noise_sequences_last_one_episode():
+    import gymnasium as gym
+
+    from tests.helpers import LineWorld
+
+    pendulum = _agent(gym.make("Pendulum-v1")).learn(20)
+    assert pendulum.backbone.noise.seq_len == 200  # the registered episode limit
+    # LineWorld has no registered limit: 1000 until an episode ends, then the longest one seen.
+    line = _agent(LineWorld(two_sided=True, continuous=True))
+    line.learn(5)
+    assert line.backbone.noise.seq_len == 1000
+    line.learn(200)
+    assert line.longest_episode == 30 and line.backbone.noise.seq_len == 30

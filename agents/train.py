@@ -89,6 +89,10 @@ class TrainSpec:
     """STAR regulariser weight override."""
     beta: float | None = None
     """STAR soft-max temperature override."""
+    exploration_noise: float | None = None
+    """TD3 backbones: per-step std of the exploration noise (default 0.1)."""
+    noise_exponent: float | None = None
+    """TD3 backbones: spectral exponent of the exploration noise (0 white, the default; 1 pink)."""
     hidden: int | None = None
     """Hidden width override (two layers) for every network."""
     batch: int | None = None
@@ -158,6 +162,7 @@ def _agent_config(cls: type, spec: TrainSpec, overrides: dict[str, Any]) -> Any:
             )
         if spec.eta is not None:
             cfg = replace(cfg, eta=spec.eta)
+    cfg = _with_noise(cfg, spec)
     if spec.paper_scale and hasattr(cfg, "paper_scale"):
         cfg = cfg.paper_scale()
     if (spec.hidden or spec.batch) and hasattr(cfg, "scaled"):
@@ -165,6 +170,22 @@ def _agent_config(cls: type, spec: TrainSpec, overrides: dict[str, Any]) -> Any:
         hidden = (spec.hidden,) * 2 if spec.hidden else backbone.hidden_sizes
         cfg = cfg.scaled(hidden, spec.batch or backbone.batch_size)
     return cfg
+
+
+def _with_noise(cfg: Any, spec: TrainSpec) -> Any:
+    """Apply ``--exploration-noise`` / ``--noise-exponent``; they exist for TD3 backbones only."""
+    pairs = (("exploration_noise", spec.exploration_noise), ("noise_exponent", spec.noise_exponent))
+    noise = {k: v for k, v in pairs if v is not None}
+    if not noise:
+        return cfg
+    if getattr(cfg, "backbone", None) != "td3":
+        flags = ", ".join(f"--{k.replace('_', '-')}={v}" for k, v in noise.items())
+        raise ConfigError(
+            f"{flags}: exploration noise applies to TD3-backbone algorithms (star, star-no-pmr, "
+            f"star-no-pr, star-no-both, td3-true); --algo {spec.algo} explores by other means "
+            "(SAC's entropy, epsilon-greedy). Drop the flag or pick a TD3-backbone algorithm."
+        )
+    return replace(cfg, td3=replace(cfg.td3, **noise))
 
 
 def _resolve(spec: TrainSpec, action_space: gym.Space) -> tuple[str, dict[str, Any], float | None]:

@@ -120,6 +120,22 @@ def test_discrete_train_takes_batch_and_eta_and_refuses_beta(tmp_path, capsys):
     assert "--beta=3.0: the soft-maximum temperature" in capsys.readouterr().err
 
 
+def test_exploration_noise_flags_reach_td3_and_are_refused_elsewhere(tmp_path, capsys):
+    out = tmp_path / "pink"
+    rc = main(["train", "--env", "Pendulum-v1", "--steps", "120", "--out", str(out), *TINY,
+               "--exploration-noise", "0.3", "--noise-exponent", "1"])  # fmt: skip
+    assert rc == 0
+    td3 = json.loads((out / "config.json").read_text())["agent_config"]["td3"]
+    assert td3["exploration_noise"] == 0.3 and td3["noise_exponent"] == 1.0
+    capsys.readouterr()
+    rc = main(["train", "--env", "Pendulum-v1", "--algo", "star-sac", "--steps", "120",
+               "--out", str(tmp_path / "sac"), *TINY, "--noise-exponent", "1"])  # fmt: skip
+    assert rc == 2
+    assert "--noise-exponent=1.0: exploration noise applies to TD3-backbone" in (
+        capsys.readouterr().err
+    )
+
+
 def test_demo_still_available(capsys):
     with pytest.raises(SystemExit) as exc:
         main(["demo", "--help"])

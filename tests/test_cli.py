@@ -136,6 +136,27 @@ def test_exploration_noise_flags_reach_td3_and_are_refused_elsewhere(tmp_path, c
     )
 
 
+def test_query_sampler_defaults_per_backbone_and_can_be_chosen(tmp_path, capsys):
+    def sampler(algo, *flags):
+        out = tmp_path / f"{algo}{len(flags)}"
+        rc = main(["train", "--env", "Pendulum-v1", "--algo", algo, "--steps", "60",
+                   "--out", str(out), *TINY, *flags])  # fmt: skip
+        assert rc == 0
+        saved = json.loads((out / "config.json").read_text())
+        assert saved["spec"]["sampler"] == saved["env_spec"]["preference"]["sampler"]
+        return saved["spec"]["sampler"]
+
+    assert sampler("star") == "uniform" and sampler("star-no-both") == "uniform"
+    assert sampler("star-sac") == "disagreement" and sampler("pebble") == "disagreement"
+    assert sampler("star", "--sampler", "entropy") == "entropy"
+    capsys.readouterr()
+    rc = main(["train", "--env", "Pendulum-v1", "--steps", "60", "--out", str(tmp_path / "bad"),
+               *TINY, "--sampler", "best"])  # fmt: skip
+    assert rc == 2
+    err = capsys.readouterr().err
+    assert "best" in err and "disagreement" in err
+
+
 def test_demo_still_available(capsys):
     with pytest.raises(SystemExit) as exc:
         main(["demo", "--help"])

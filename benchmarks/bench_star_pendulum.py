@@ -4,7 +4,8 @@ The configuration of ``tests/agents/test_star_learning.py`` (8000 steps, 2x128 n
 128, 1000 random + 1000 pre-training steps, feedback every 1000 steps, segments of 50, 100
 reward epochs), one variant per run, each evaluated (10 episodes, seeds 123-132, true reward)
 every 2000 steps. A variant is a JSON object of overrides: top-level ``AgentConfig`` fields, plus
-``"td3"``/``"star"`` sub-objects and ``"labels"``/``"queries"`` for the PreferenceEnv.
+``"td3"``/``"star"`` sub-objects and ``"labels"``/``"queries"``/``"sampler"`` for the
+PreferenceEnv (the sampler defaults to ``"disagreement"``, the library default).
 
 Usage:
     python benchmarks/bench_star_pendulum.py --seeds 0 1
@@ -40,6 +41,8 @@ DEFAULT_VARIANTS: dict[str, dict] = {
     "eta 1.0": {"star": {"eta": 1.0}},
     "200 labels, 25 per round": {"labels": 200, "queries": 25},
     "SAC backbone (reference)": {"backbone": "sac"},
+    "uniform query sampling": {"sampler": "uniform"},
+    "pink noise 0.3": {"td3": {"noise_exponent": 1.0, "exploration_noise": 0.3}},
 }
 
 
@@ -52,6 +55,7 @@ def run_variant(
     over = dict(overrides)
     td3, star = over.pop("td3", {}), over.pop("star", {})
     labels, queries = over.pop("labels", 50), over.pop("queries", 10)
+    sampler = over.pop("sampler", "disagreement")
     cfg = STAR.default_config().scaled(
         (128, 128), 128, seed_steps=1000, pretrain_steps=1000, feedback_every=1000
     )
@@ -60,7 +64,7 @@ def run_variant(
         star=dataclasses.replace(cfg.star, **star), **over,
     )  # fmt: skip
     pref = {"max_feedback": labels, "queries_per_feedback": queries, "reward_updates": 100,
-            "segment_length": 50}  # fmt: skip
+            "segment_length": 50, "sampler": sampler}  # fmt: skip
     agent = STAR(make_env("Pendulum-v1", preference=pref, seed=seed), cfg, seed=seed)
     log = None if logger is None else (lambda *a: logger(agent, *a))
     evals = []

@@ -39,7 +39,7 @@ from agents.common.envs import make_base_env, make_env
 from agents.evaluation import evaluate
 from pbrl_gym.errors import ConfigError
 
-__all__ = ["TrainSpec", "ALGOS", "default_sampler", "schedule_for", "train"]
+__all__ = ["TrainSpec", "ALGOS", "schedule_for", "train"]
 
 # algo name -> (registered continuous agent, overrides of its AgentConfig, env PMR margin or None
 # for no PreferenceEnv, registered discrete agent for Discrete action spaces).
@@ -83,10 +83,10 @@ class TrainSpec:
     """Unsupervised pre-training steps; None scales with ``steps``."""
     reward_updates: int = 200
     """Epochs per reward-model update."""
-    sampler: str | None = None
-    """Query sampler: ``uniform``, ``disagreement`` or ``entropy``. None: ``uniform`` for the
-    TD3-backbone agents (star, star-no-pmr, star-no-pr, star-no-both), ``disagreement`` (PEBBLE's)
-    for the others; see :func:`default_sampler`."""
+    sampler: str = "disagreement"
+    """Query sampler: ``disagreement`` (PEBBLE's, the default), ``uniform`` or ``entropy``. STAR on
+    TD3 needs ``uniform`` where its actor can settle on states the early reward over-rates (on
+    dm_control cheetah-run; see ``benchmarks/README.md``)."""
     margin: float | None = None
     """PMR margin override (default: the algo's, 0.05 for STAR, 0 for PEBBLE)."""
     eta: float | None = None
@@ -192,19 +192,6 @@ def _with_noise(cfg: Any, spec: TrainSpec) -> Any:
     return replace(cfg, td3=replace(cfg.td3, **noise))
 
 
-def default_sampler(cls: type, overrides: dict[str, Any]) -> str:
-    """Query sampler of a learned-reward agent when ``--sampler`` is not given.
-
-    Agents with a deterministic (TD3) actor query uniformly, the others by ensemble disagreement.
-    A deterministic actor settles on the states its early learned reward over-rates; the
-    ensemble agrees that those beat the rest of the buffer, so disagreement sampling pairs them
-    only with each other (near-equal true returns) and never asks the comparison that would
-    correct the error. Measured on cheetah-run in ``benchmarks/README.md``.
-    """
-    backbone = overrides.get("backbone", getattr(cls.default_config(), "backbone", None))
-    return "uniform" if backbone == "td3" else "disagreement"
-
-
 def _resolve(spec: TrainSpec, action_space: gym.Space) -> tuple[str, dict[str, Any], float | None]:
     discrete = isinstance(action_space, gym.spaces.Discrete)
     if spec.algo in ALGOS:
@@ -307,10 +294,8 @@ def train(spec: TrainSpec, resume: str | None = None) -> dict[str, float]:
             )
         with open(cfg_path, encoding="utf-8") as f:
             saved = json.load(f)
-        # Runs saved before --sampler existed all queried by disagreement.
         spec = replace(
-            TrainSpec(**{"sampler": "disagreement", **saved["spec"]}), out=resume,
-            progress=spec.progress,
+            TrainSpec(**saved["spec"]), out=resume, progress=spec.progress,
             device=spec.device, threads=spec.threads,
             steps=max(spec.steps, saved["spec"]["steps"]) if spec.steps != TrainSpec.steps
             else saved["spec"]["steps"],
@@ -322,20 +307,19 @@ def train(spec: TrainSpec, resume: str | None = None) -> dict[str, float]:
     probe = make_base_env(spec.env)
     name, overrides, margin = _resolve(spec, probe.action_space)
     probe.close()
-    cls = registry.get(name)
     preference = None
     if margin is not None:
         preference = {
             "margin": margin, "max_feedback": spec.feedback,
-            "sampler": spec.sampler or default_sampler(cls, overrides),
+            "sampler": spec.sampler,
             "segment_length": spec.segment_length,
             "queries_per_feedback": spec.queries_per_feedback,
             "reward_updates": spec.reward_updates,
         }  # fmt: skip
-        spec = replace(spec, sampler=preference["sampler"])  # config.json records the one used
     env_spec = {"env_id": spec.env, "preference": preference, "seed": spec.seed}
     env = make_env(**env_spec)
     eval_env = make_base_env(spec.env)
+    cls = registry.get(name)
     if resume is not None:
         agent = registry.load(os.path.join(spec.out, "checkpoint.pt"), env=env, device=spec.device)
         recording_id = saved.get("recording_id")

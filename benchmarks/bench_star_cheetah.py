@@ -6,6 +6,9 @@ Every (algo, seed) is one ``pbrl-gym train`` run in its own process (one torch t
 ``--jobs`` of them run at once. Results (per-run ``eval.json`` and an aggregate JSON) go to
 ``--out``; the table is printed and saved next to it as Markdown.
 
+An algorithm ``name:sampler`` runs ``--algo name --sampler sampler`` (folder ``name-sampler-sK``),
+e.g. ``star:uniform`` for STAR on TD3 with uniform queries.
+
 Example:
     python benchmarks/bench_star_cheetah.py --steps 100000 --seeds 0,1,2 --jobs 9
 """
@@ -25,11 +28,19 @@ __all__ = ["main"]
 
 
 def _run(env: str, algo: str, seed: int, steps: int, feedback: int, out: str, extra: list[str]):
+    algo, _, sampler = algo.partition(":")  # "star:uniform" -> --algo star --sampler uniform
+    if sampler:
+        extra = [*extra, "--sampler", sampler]
     cmd = [sys.executable, "-m", "pbrl_gym.cli", "train", "--env", env, "--algo", algo,
            "--seed", str(seed), "--steps", str(steps), "--feedback", str(feedback),
            "--out", out, "--no-progress", "--threads", "1", *extra]  # fmt: skip
     log = open(out + ".log", "w")  # noqa: SIM115
     return subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT), cmd
+
+
+def _dir(algo: str, seed: int) -> str:
+    """Run folder of ``algo`` (``name`` or ``name:sampler``) and ``seed``."""
+    return f"{algo.replace(':', '-')}-s{seed}"
 
 
 def _table(results: dict, ref: str | None) -> str:
@@ -75,14 +86,14 @@ def main(argv: list[str] | None = None) -> int:
         queue = []
     elif args.skip_existing:
         done = {(a, s) for a, s in queue
-                if os.path.exists(os.path.join(args.out, f"{a}-s{s}", "eval.json"))}  # fmt: skip
+                if os.path.exists(os.path.join(args.out, _dir(a, s), "eval.json"))}  # fmt: skip
         queue = [q for q in queue if q not in done]
     running: list = []
     t0 = time.time()
     while queue or running:
         while queue and len(running) < args.jobs:
             a, s = queue.pop(0)
-            d = os.path.join(args.out, f"{a}-s{s}")
+            d = os.path.join(args.out, _dir(a, s))
             proc, cmd = _run(args.env, a, s, args.steps, args.feedback, d, extra)
             running.append((proc, a, s, d))
             print(f"[{time.time() - t0:6.0f}s] started {' '.join(cmd[2:])}", flush=True)
@@ -95,7 +106,7 @@ def main(argv: list[str] | None = None) -> int:
     results: dict = {}
     for a in algos:
         for s in seeds:
-            d = os.path.join(args.out, f"{a}-s{s}")
+            d = os.path.join(args.out, _dir(a, s))
             path = os.path.join(d, "eval.json")
             if not os.path.exists(path):
                 print(f"missing {path}; see {d}.log")

@@ -136,7 +136,7 @@ def test_exploration_noise_flags_reach_td3_and_are_refused_elsewhere(tmp_path, c
     )
 
 
-def test_query_sampler_defaults_per_backbone_and_can_be_chosen(tmp_path, capsys):
+def test_query_sampler_defaults_to_disagreement_and_can_be_chosen(tmp_path, capsys):
     def sampler(algo, *flags):
         out = tmp_path / f"{algo}{len(flags)}"
         rc = main(["train", "--env", "Pendulum-v1", "--algo", algo, "--steps", "60",
@@ -146,9 +146,8 @@ def test_query_sampler_defaults_per_backbone_and_can_be_chosen(tmp_path, capsys)
         assert saved["spec"]["sampler"] == saved["env_spec"]["preference"]["sampler"]
         return saved["spec"]["sampler"]
 
-    assert sampler("star") == "uniform" and sampler("star-no-both") == "uniform"
-    assert sampler("star-sac") == "disagreement" and sampler("pebble") == "disagreement"
-    assert sampler("star", "--sampler", "entropy") == "entropy"
+    assert sampler("star") == "disagreement" and sampler("pebble") == "disagreement"
+    assert sampler("star", "--sampler", "uniform") == "uniform"
     capsys.readouterr()
     rc = main(["train", "--env", "Pendulum-v1", "--steps", "60", "--out", str(tmp_path / "bad"),
                *TINY, "--sampler", "best"])  # fmt: skip

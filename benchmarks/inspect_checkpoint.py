@@ -7,6 +7,7 @@ well the learned reward tracks the true one over the replay buffer and over its 
 
 Usage:
     python benchmarks/inspect_checkpoint.py runs/star/checkpoint.pt
+    python benchmarks/inspect_checkpoint.py --queries runs/star/checkpoint.pt   # query rounds
 """
 
 from __future__ import annotations
@@ -51,12 +52,33 @@ def inspect(path: str, states: int = 3000, recent: int = 5000, seed: int = 0) ->
     }
 
 
+def query_rounds(path: str, per_round: int = 10) -> list[tuple[float, float]]:
+    """For each feedback round of a checkpoint's labelled pairs (``per_round`` pairs each): the
+    mean true return of the queried segments and the mean true-return gap within a pair. Gaps
+    near zero mean the labels could not teach much."""
+    pairs = torch.load(path, weights_only=False)["preference"]["pairs"]
+    t0, t1 = pairs["true0"].sum(axis=1), pairs["true1"].sum(axis=1)
+    return [
+        (float(np.r_[t0[i : i + per_round], t1[i : i + per_round]].mean()),
+         float(np.abs(t0[i : i + per_round] - t1[i : i + per_round]).mean()))
+        for i in range(0, len(t0), per_round)
+    ]  # fmt: skip
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("checkpoints", nargs="+")
+    p.add_argument(
+        "--queries", action="store_true",
+        help="per feedback round: mean true return of the queried segments / gap in a pair",
+    )  # fmt: skip
     args = p.parse_args(argv)
     torch.set_num_threads(1)
     for path in args.checkpoints:
+        if args.queries:
+            rounds = " ".join(f"{m:.2f}/{g:.2f}" for m, g in query_rounds(path))
+            print(f"{path}: {rounds}")
+            continue
         print(json.dumps({"checkpoint": path, **{k: round(v, 4) for k, v in
                                                  inspect(path).items()}}))  # fmt: skip
     return 0

@@ -5,9 +5,9 @@ Colored noise (Eberhard et al., "Pink Noise Is All You Need", ICLR 2023) keeps a
 marginal, ``N(0, std**2)`` at every step, so STAR's Gaussian view of the TD3 policy still holds
 per step, but consecutive steps are correlated: the actuators are pushed the same way for a
 while and the agent reaches states that white noise of the same size averages out. With learned
-rewards this matters more than with true ones: the segments the agent records are the only
-material the next preference queries can be drawn from (``benchmarks/README.md``, "TD3 backbone
-and exploration noise").
+rewards the segments the agent records are all the next preference queries can be drawn from,
+so their variety matters; what pink noise did and did not change for STAR is measured in
+``benchmarks/README.md`` (it is off by default).
 
 Example:
     >>> import numpy as np

@@ -71,12 +71,9 @@ class ColoredNoise:
             raise ConfigError(f"ColoredNoise: expected std > 0, got {std}.")
         if exponent < 0.0:
             raise ConfigError(f"ColoredNoise: expected exponent >= 0, got {exponent}.")
-        if seq_len < 2:
-            raise ConfigError(f"ColoredNoise: expected seq_len >= 2, got {seq_len}.")
-        self.dim, self.std, self.exponent = int(dim), float(std), float(exponent)
-        self.seq_len, self.rng = int(seq_len), rng
+        self.dim, self.std, self.exponent, self.rng = int(dim), float(std), float(exponent), rng
         self._seq: np.ndarray | None = None  # (seq_len, dim) unit-variance samples
-        self._pos = 0
+        self.reset(seq_len)
 
     def reset(self, seq_len: int | None = None) -> None:
         """Start a fresh sequence at the next :meth:`sample`, of ``seq_len`` steps if given."""

@@ -43,12 +43,15 @@ class DQNConfig:
     """Env steps over which epsilon decays linearly."""
     train_every: int = 1
     """Env steps per gradient step."""
+    double_q: bool = False
+    """Double DQN target: the online network picks the next action, the target network values
+    it (less over-estimation where action gaps are small, e.g. Sokoban's wall bumps)."""
     network: str = "mlp"
     """``"mlp"`` on the flattened observation, or ``"cnn"`` for ``(H, W, C)`` Box observations
     such as Sokoban's image (about 10x slower per update on a CPU)."""
 
     def __post_init__(self) -> None:
-        TDConfig(self.gamma)
+        TDConfig(self.gamma, double_q=self.double_q)
         for name in ("batch_size", "target_update_every", "eps_decay_steps", "train_every"):
             if getattr(self, name) < 1:
                 raise ConfigError(f"DQNConfig.{name}={getattr(self, name)}: expected >= 1.")

@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import copy
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import torch
 from torch import nn
@@ -160,6 +160,10 @@ class TDConfig:
 
     gamma: float = 0.99
     """Discount factor (Table 8a: 0.99)."""
+    double_q: bool = field(default=False, kw_only=True)
+    """Double DQN target (van Hasselt et al., 2016): the online network picks
+    ``a* = argmax_a' Q_theta(s', a')`` and the target network values it, instead of
+    ``max_a' Q_target(s', a')``, which over-estimates when Q's errors exceed its action gaps."""
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.gamma < 1.0:
@@ -190,8 +194,9 @@ def td_loss(
 ) -> tuple[torch.Tensor, dict[str, float]]:
     """DQN's squared TD error, the first term of Eq. (12).
 
-    ``y = r + gamma * (1 - terminated) * max_a' Q_target(s', a')``; terminal transitions do not
-    bootstrap, truncated ones do.
+    ``y = r + gamma * (1 - terminated) * max_a' Q_target(s', a')``, or with ``cfg.double_q``
+    ``y = r + gamma * (1 - terminated) * Q_target(s', argmax_a' Q_theta(s', a'))``; terminal
+    transitions do not bootstrap, truncated ones do.
 
     Returns:
         Scalar loss and ``{"td_loss", "q_mean"}``.
@@ -204,7 +209,12 @@ def _td_from(
 ) -> tuple[torch.Tensor, dict[str, float]]:
     q = q_all.gather(1, batch["act"].long()[:, None]).squeeze(1)
     with torch.no_grad():
-        next_v = nets.target(batch["next_obs"]).max(dim=1).values
+        next_q = nets.target(batch["next_obs"])
+        if cfg.double_q:
+            chosen = nets.q(batch["next_obs"]).argmax(dim=1, keepdim=True)
+            next_v = next_q.gather(1, chosen).squeeze(1)
+        else:
+            next_v = next_q.max(dim=1).values
         y = batch["reward"] + cfg.gamma * (1.0 - batch["terminated"]) * next_v
     loss = ((q - y) ** 2).mean()
     return loss, {"td_loss": float(loss.detach()), "q_mean": float(q.detach().mean())}

@@ -178,7 +178,12 @@ class DiscreteAgent:
         self.nets.target.to(self.device)
         self.optimizer = torch.optim.Adam(self.nets.q.parameters(), lr=self.cfg.dqn.lr)
         self.backbone = GreedyCritic(self)
-        self.loss_cfg = RegularizedTDConfig(self.cfg.dqn.gamma, self.cfg.eta, self.cfg.temperature)
+        self.loss_cfg = RegularizedTDConfig(
+            self.cfg.dqn.gamma,
+            self.cfg.eta,
+            self.cfg.temperature,
+            double_q=self.cfg.dqn.double_q,
+        )
         self.entropy = StateEntropyReward(self.cfg.knn_k)
         self.rng = np.random.default_rng(self.seed)
         self.num_steps = 0

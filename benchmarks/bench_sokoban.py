@@ -146,12 +146,17 @@ def _evaluate(agent: Any, env_id: str, episodes: int) -> tuple[float, float]:
     return float(np.mean(returns)), float(np.mean(solved))
 
 
+def _dqn_config(args: argparse.Namespace) -> DQNConfig:
+    return DQNConfig(
+        hidden_sizes=tuple(args.hidden), batch_size=args.batch_size, gamma=args.gamma,
+        double_q=args.double_q, eps_decay_steps=max(1, args.steps // 2),
+    )  # fmt: skip
+
+
 def _run(algo: str, env_id: str, labels: int, seed: int, args: argparse.Namespace) -> dict:
     cfg = DiscreteAgentConfig(
-        dqn=DQNConfig(
-            hidden_sizes=tuple(args.hidden), batch_size=args.batch_size,
-            eps_decay_steps=max(1, args.steps // 2),
-        ),
+        dqn=_dqn_config(args),
+        temperature=args.temperature,
         seed_steps=args.seed_steps,
         pretrain_steps=0 if algo == "dqn-true" else args.pretrain_steps,
         feedback_every=args.feedback_every,
@@ -260,7 +265,7 @@ def bench_overhead(args: argparse.Namespace) -> None:
     agents = {}
     for algo, cls in (("star-discrete", STARDQN), ("pebble-discrete", PEBBLEDQN)):
         cfg = DiscreteAgentConfig(
-            dqn=DQNConfig(hidden_sizes=tuple(args.hidden), batch_size=args.batch_size),
+            dqn=_dqn_config(args), temperature=args.temperature,
             seed_steps=args.seed_steps, pretrain_steps=args.pretrain_steps,
             feedback_every=args.feedback_every, queries_per_feedback=max(1, labels // args.rounds),
             buffer_size=args.steps,
@@ -316,6 +321,9 @@ def main() -> None:
     p.add_argument("--hidden", type=int, nargs="+", default=[128, 128])
     p.add_argument("--batch-size", type=int, default=64)
     p.add_argument("--eval-episodes", type=int, default=30)
+    p.add_argument("--gamma", type=float, default=0.99, help="discount (Table 8a: 0.99)")
+    p.add_argument("--double-q", action="store_true", help="Double DQN targets")
+    p.add_argument("--temperature", type=float, default=1.0, help="STAR's pi-hat temperature")
     p.add_argument(
         "--algos", nargs="+", default=["star-discrete", "pebble-discrete", "dqn-true"],
         choices=["star-discrete", "pebble-discrete", "dqn-true"],

@@ -271,3 +271,29 @@ def test_star_runs_on_discrete_observation_envs(env_id):
     assert env.num_queries == 10 and agent.memory.num_vertices > 1
     obs, _ = env.reset(seed=0)
     assert env.action_space.contains(agent.predict(obs))
+
+
+def test_double_q_target_uses_online_argmax_and_target_value():
+    nets = QNets.build(3, 3, (8,), seed=0)
+    with torch.no_grad():
+        for p in nets.target.parameters():
+            p.add_(0.5 * torch.randn_like(p))
+    batch = _batch()
+    loss, _ = td_loss(batch, nets, TDConfig(gamma=0.5, double_q=True))
+    with torch.no_grad():
+        q = nets.q(batch["obs"])[torch.arange(4), batch["act"]]
+        chosen = nets.q(batch["next_obs"]).argmax(1)
+        v = nets.target(batch["next_obs"])[torch.arange(4), chosen]
+        y = batch["reward"] + 0.5 * (1 - batch["terminated"]) * v
+        plain_v = nets.target(batch["next_obs"]).max(1).values
+    assert float(loss.detach()) == pytest.approx(float(((q - y) ** 2).mean()), rel=1e-5)
+    assert bool((v <= plain_v + 1e-6).all()) and not torch.equal(v, plain_v)
+    loss.backward()
+    assert all(p.grad is None for p in nets.target.parameters())
+
+
+def test_double_q_reaches_the_regularized_loss_through_the_agent_config():
+    cfg = DiscreteAgentConfig(dqn=DQNConfig(hidden_sizes=(8,), double_q=True), seed_steps=5)
+    agent = TrueRewardDQN(gym.make("FrozenLake-v1"), cfg, seed=0)
+    assert agent.loss_cfg.double_q and agent.loss_cfg.gamma == cfg.dqn.gamma
+    assert DiscreteAgentConfig.from_dict(cfg.to_dict()) == cfg

@@ -97,6 +97,11 @@ class TrainSpec:
     """TD3 backbones: per-step std of the exploration noise (default 0.1)."""
     noise_exponent: float | None = None
     """TD3 backbones: spectral exponent of the exploration noise (0 white, the default; 1 pink)."""
+    gamma: float | None = None
+    """Discount override for every agent (default 0.99, Table 8a)."""
+    double_q: bool = False
+    """Discrete agents: Double DQN targets. Sokoban needs them with ``--gamma 0.95`` to beat random
+    play at CPU budgets (see ``benchmarks/README.md``)."""
     hidden: int | None = None
     """Hidden width override (two layers) for every network."""
     batch: int | None = None
@@ -167,6 +172,7 @@ def _agent_config(cls: type, spec: TrainSpec, overrides: dict[str, Any]) -> Any:
         if spec.eta is not None:
             cfg = replace(cfg, eta=spec.eta)
     cfg = _with_noise(cfg, spec)
+    cfg = _with_discount(cfg, spec)
     if spec.paper_scale and hasattr(cfg, "paper_scale"):
         cfg = cfg.paper_scale()
     if (spec.hidden or spec.batch) and hasattr(cfg, "scaled"):
@@ -190,6 +196,27 @@ def _with_noise(cfg: Any, spec: TrainSpec) -> Any:
             "(SAC's entropy, epsilon-greedy). Drop the flag or pick a TD3-backbone algorithm."
         )
     return replace(cfg, td3=replace(cfg.td3, **noise))
+
+
+def _with_discount(cfg: Any, spec: TrainSpec) -> Any:
+    """Apply ``--gamma`` (every backbone) and ``--double-q`` (DQN-based agents only)."""
+    if spec.double_q and not hasattr(cfg, "dqn"):
+        raise ConfigError(
+            f"--double-q: Double DQN targets apply to the discrete agents (Discrete action "
+            f"spaces); --algo {spec.algo} on this env is an actor-critic whose critics already "
+            "take the minimum of two Q estimates. Drop --double-q."
+        )
+    changes: dict[str, Any] = {}
+    for name in ("td3", "sac", "dqn"):
+        sub = getattr(cfg, name, None)
+        if sub is None:
+            continue
+        upd: dict[str, Any] = {} if spec.gamma is None else {"gamma": spec.gamma}
+        if spec.double_q and name == "dqn":
+            upd["double_q"] = True
+        if upd:
+            changes[name] = replace(sub, **upd)
+    return replace(cfg, **changes) if changes else cfg
 
 
 def _resolve(spec: TrainSpec, action_space: gym.Space) -> tuple[str, dict[str, Any], float | None]:

@@ -6,6 +6,7 @@ Parts (``--part``):
 * ``graph``: time to relabel a full :class:`agents.graph_q.TransitionGraph` of Sokoban transitions
   with a PreferenceEnv reward model, and one full Eq. (11) sweep over it.
 * ``baseline``: the uniformly random policy under the same evaluation protocol.
+* ``report``: merge the runs of several ``learn`` tags (``--merge``) into one table.
 * ``overhead``: STAR vs discrete PEBBLE trained in alternating chunks on one machine; the wall
   time difference is the cost of Q-hat (Eq. (11)) and L_reg.
 * ``learn``: STAR-discrete, discrete PEBBLE and the true-reward DQN on Push-5x5-1 and Push-6x6-1
@@ -240,6 +241,18 @@ def bench_learn(args: argparse.Namespace) -> None:
     print("\n".join(_learn_table(runs)))
 
 
+def bench_report(args: argparse.Namespace) -> None:
+    """One table from the runs saved under several ``learn`` tags (e.g. parallel processes)."""
+    runs: list[dict] = []
+    for tag in args.merge:
+        path = RESULTS / f"sokoban_{tag}.json"
+        if not path.exists():
+            raise SystemExit(f"--merge {tag}: expected {path}, written by --part learn --tag {tag}")
+        runs += json.loads(path.read_text())["runs"]
+    payload = {"machine": _machine(), "merged": args.merge, "runs": runs}
+    _write(args.tag, payload, _learn_table(runs))
+
+
 class _RandomPolicy:
     def __init__(self, seed: int) -> None:
         self.rng = np.random.default_rng(seed)
@@ -303,7 +316,9 @@ def bench_overhead(args: argparse.Namespace) -> None:
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     p.add_argument(
-        "--part", choices=["speed", "graph", "learn", "overhead", "baseline"], required=True
+        "--part",
+        choices=["speed", "graph", "learn", "overhead", "baseline", "report"],
+        required=True,
     )
     p.add_argument("--resets", type=int, default=2000, help="resets per env (speed)")
     p.add_argument("--graph-env", default="pbrl/Sokoban-Push-7x7-2-v0")
@@ -330,6 +345,7 @@ def main() -> None:
     )  # fmt: skip
     p.add_argument("--tag", default="learn", help="results go to results/sokoban_<tag>.*")
     p.add_argument("--chunk", type=int, default=500, help="steps per alternation (overhead)")
+    p.add_argument("--merge", nargs="+", default=[], help="learn tags to merge (report)")
     args = p.parse_args()
     if args.part == "speed":
         bench_speed(args.resets)
@@ -340,6 +356,8 @@ def main() -> None:
         bench_overhead(args)
     elif args.part == "baseline":
         bench_baseline(args)
+    elif args.part == "report":
+        bench_report(args)
     else:
         bench_learn(args)
 

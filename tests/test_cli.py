@@ -120,6 +120,27 @@ def test_discrete_train_takes_batch_and_eta_and_refuses_beta(tmp_path, capsys):
     assert "--beta=3.0: the soft-maximum temperature" in capsys.readouterr().err
 
 
+def test_gamma_reaches_every_backbone_and_double_q_only_discrete_agents(tmp_path, capsys):
+    out = tmp_path / "dq"
+    rc = main(["train", "--env", "CartPole-v1", "--steps", "150", "--out", str(out), *TINY,
+               "--gamma", "0.95", "--double-q"])  # fmt: skip
+    assert rc == 0
+    dqn = json.loads((out / "config.json").read_text())["agent_config"]["dqn"]
+    assert dqn["gamma"] == 0.95 and dqn["double_q"] is True
+    rc = main(["train", "--env", "Pendulum-v1", "--steps", "60", "--out", str(tmp_path / "g"),
+               *TINY, "--gamma", "0.9"])  # fmt: skip
+    assert rc == 0
+    agent_cfg = json.loads((tmp_path / "g" / "config.json").read_text())["agent_config"]
+    assert agent_cfg["td3"]["gamma"] == 0.9 and agent_cfg["sac"]["gamma"] == 0.9
+    capsys.readouterr()
+    rc = main(["train", "--env", "Pendulum-v1", "--steps", "60", "--out", str(tmp_path / "x"),
+               *TINY, "--double-q"])  # fmt: skip
+    assert rc == 2
+    assert "--double-q: Double DQN targets apply to the discrete agents" in (
+        capsys.readouterr().err
+    )
+
+
 def test_exploration_noise_flags_reach_td3_and_are_refused_elsewhere(tmp_path, capsys):
     out = tmp_path / "pink"
     rc = main(["train", "--env", "Pendulum-v1", "--steps", "120", "--out", str(out), *TINY,

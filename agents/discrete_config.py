@@ -45,7 +45,7 @@ class DQNConfig:
     """Env steps per gradient step."""
     double_q: bool = False
     """Double DQN target: the online network picks the next action, the target network values
-    it (less over-estimation where action gaps are small, e.g. Sokoban's wall bumps)."""
+    it (van Hasselt et al., 2016; less over-estimation from the max over noisy estimates)."""
     network: str = "mlp"
     """``"mlp"`` on the flattened observation, or ``"cnn"`` for ``(H, W, C)`` Box observations
     such as Sokoban's image (about 10x slower per update on a CPU)."""

@@ -163,7 +163,7 @@ class TDConfig:
     double_q: bool = field(default=False, kw_only=True)
     """Double DQN target (van Hasselt et al., 2016): the online network picks
     ``a* = argmax_a' Q_theta(s', a')`` and the target network values it, instead of
-    ``max_a' Q_target(s', a')``, which over-estimates when Q's errors exceed its action gaps."""
+    ``max_a' Q_target(s', a')``, which the noise in the estimates biases upwards."""
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.gamma < 1.0:

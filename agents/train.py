@@ -98,10 +98,10 @@ class TrainSpec:
     noise_exponent: float | None = None
     """TD3 backbones: spectral exponent of the exploration noise (0 white, the default; 1 pink)."""
     gamma: float | None = None
-    """Discount override for every agent (default 0.99, Table 8a)."""
+    """Discount override for every agent (default 0.99, Table 8a). Sokoban's DQNs need 0.95 to
+    beat random play at CPU budgets (see ``benchmarks/README.md``)."""
     double_q: bool = False
-    """Discrete agents: Double DQN targets. Sokoban needs them with ``--gamma 0.95`` to beat random
-    play at CPU budgets (see ``benchmarks/README.md``)."""
+    """Discrete agents: Double DQN targets (the online network picks the next action)."""
     hidden: int | None = None
     """Hidden width override (two layers) for every network."""
     batch: int | None = None

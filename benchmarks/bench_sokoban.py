@@ -186,6 +186,7 @@ def _run(algo: str, env_id: str, labels: int, seed: int, args: argparse.Namespac
     tail = [e for e in episodes if e[0] > 0.8 * args.steps]
     return {
         "algo": algo, "env": env_id, "labels": labels if algo != "dqn-true" else None,
+        "gamma": args.gamma, "double_q": args.double_q,
         "seed": seed, "eval_return": ret, "eval_solve_rate": solve,
         "train_return_last20": float(np.mean([e[1] for e in tail])) if tail else float("nan"),
         "train_solve_last20": float(np.mean([e[2] for e in tail])) if tail else float("nan"),
@@ -197,13 +198,14 @@ def _run(algo: str, env_id: str, labels: int, seed: int, args: argparse.Namespac
 def _learn_table(runs: list[dict]) -> list[str]:
     table = [
         "| env | algo | labels | seeds | eval return | eval solve rate | train return (last 20%) |"
-        " train solve (last 20%) | wall s | graph share |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        " train solve (last 20%) | wall s | graph share | gamma | double Q |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     groups: dict[tuple, list[dict]] = {}
     for r in runs:
-        groups.setdefault((r["env"], r["algo"], r["labels"]), []).append(r)
-    for (env_id, algo, labels), rs in groups.items():
+        key = (r["env"], r["algo"], r["labels"], r.get("gamma"), r.get("double_q"))
+        groups.setdefault(key, []).append(r)
+    for (env_id, algo, labels, gamma, double_q), rs in groups.items():
 
         def ms(key: str, rs: list[dict] = rs) -> str:
             v = np.array([r[key] for r in rs], float)
@@ -214,7 +216,8 @@ def _learn_table(runs: list[dict]) -> list[str]:
             f"| {env_id.split('/')[1]} | {algo} | {labels if labels is not None else '-'} | "
             f"{len(rs)} | {ms('eval_return')} | {ms('eval_solve_rate')} | "
             f"{ms('train_return_last20')} | {ms('train_solve_last20')} | {ms('wall_s')} | "
-            f"{100 * share:.2f}% |"
+            f"{100 * share:.2f}% | {gamma if gamma is not None else '-'} | "
+            f"{'-' if double_q is None else ('yes' if double_q else 'no')} |"
         )
     return table
 
@@ -248,7 +251,9 @@ def bench_report(args: argparse.Namespace) -> None:
         path = RESULTS / f"sokoban_{tag}.json"
         if not path.exists():
             raise SystemExit(f"--merge {tag}: expected {path}, written by --part learn --tag {tag}")
-        runs += json.loads(path.read_text())["runs"]
+        saved = json.loads(path.read_text())
+        defaults = {k: saved["args"].get(k) for k in ("gamma", "double_q")}
+        runs += [{**defaults, **r} for r in saved["runs"]]
     payload = {"machine": _machine(), "merged": args.merge, "runs": runs}
     _write(args.tag, payload, _learn_table(runs))
 

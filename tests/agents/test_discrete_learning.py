@@ -11,11 +11,13 @@ Seeds 0-3 all learn it (both agents) within the 3000 steps used here.
 
 from __future__ import annotations
 
+import gymnasium as gym
 import numpy as np
 import pytest
+import torch
 
 import pbrl_gym
-from agents.dqn import PEBBLEDQN, STARDQN, DiscreteAgentConfig, DQNConfig
+from agents.dqn import PEBBLEDQN, STARDQN, DiscreteAgentConfig, DQNConfig, TrueRewardDQN
 from tests.helpers import LineWorld, two_sided_returns
 
 EVAL_SEEDS = range(100, 110)
@@ -56,3 +58,40 @@ def test_discrete_agents_learn_to_seek_the_goal_from_preferences(cls):
 def test_flipped_labels_do_not_learn_the_goal():
     agent = _train(STARDQN, eps_mistake=1.0)
     assert _returns(agent.predict).mean() < -12.0
+
+
+def _sokoban_solve_rate(policy, rooms=range(100_000, 100_100)):
+    env = gym.make("pbrl/Sokoban-Push-5x5-1-v0")
+    solved = 0.0
+    for seed in rooms:
+        obs, _ = env.reset(seed=seed)
+        done, info = False, {}
+        while not done:
+            obs, _, terminated, truncated, info = env.step(policy(obs))
+            done = terminated or truncated
+        solved += info["success"]
+    return solved / len(rooms)
+
+
+@pytest.mark.slow
+def test_dqn_at_gamma_095_solves_more_sokoban_rooms_than_random_play():
+    """Push-5x5-1, 60k steps (2-7 minutes), as ``bench_sokoban.py --gamma 0.95`` runs it.
+
+    Random play solves 0.46 of these 100 rooms. This DQN solves 0.72, 0.63 and 0.70 of them at
+    seeds 0-2; the same DQN at gamma 0.99 solves 0.34, 0.18 and 0.14.
+    """
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    cfg = DiscreteAgentConfig(
+        dqn=DQNConfig(hidden_sizes=(128, 128), batch_size=64, gamma=0.95, eps_decay_steps=30_000),
+        learned_reward=False, seed_steps=1000, pretrain_steps=0, buffer_size=60_000,
+    )  # fmt: skip
+    try:
+        agent = TrueRewardDQN(gym.make("pbrl/Sokoban-Push-5x5-1-v0"), cfg, seed=0).learn(60_000)
+    finally:
+        torch.set_num_threads(threads)
+    rng = np.random.default_rng(0)
+    random_rate = _sokoban_solve_rate(lambda _: int(rng.integers(8)))
+    agent_rate = _sokoban_solve_rate(lambda obs: agent.predict(obs, deterministic=False))
+    assert random_rate < 0.55
+    assert agent_rate >= 0.6

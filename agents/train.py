@@ -84,7 +84,8 @@ class TrainSpec:
     reward_updates: int = 200
     """Epochs per reward-model update."""
     sampler: str = "disagreement"
-    """Query sampler: ``disagreement`` (PEBBLE's, the default), ``uniform`` or ``entropy``. STAR on
+    """Query sampler: ``disagreement`` (PEBBLE's, the default), ``uniform``, ``entropy`` or
+    ``mixed`` (half of each round by disagreement, half uniform). STAR on
     TD3 needs ``uniform`` where its actor can settle on states the early reward over-rates (on
     dm_control cheetah-run; see ``benchmarks/README.md``)."""
     margin: float | None = None

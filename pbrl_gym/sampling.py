@@ -4,6 +4,9 @@ Each sampler is a pure function ``score(probs) -> (N,)`` over the ensemble's pre
 probabilities ``probs: (M, N)`` of ``N`` candidate pairs; the highest-scoring ``n`` are queried.
 ``"uniform"`` draws ``n`` candidates at random; the uncertainty-based samplers (PEBBLE, Lee et
 al., 2021) draw ``candidate_factor * n`` candidates (10 by default) and keep the top ``n``.
+``"mixed"`` fills half of each batch (rounded up) with the most disputed candidates
+(``"disagreement"``) and the rest with candidates drawn at random from the remaining ones, so a
+batch holds both the pairs the ensemble argues about and a random view of the segment store.
 """
 
 from __future__ import annotations
@@ -14,7 +17,14 @@ import numpy as np
 
 from pbrl_gym.errors import ConfigError
 
-__all__ = ["SAMPLERS", "disagreement_score", "entropy_score", "check_sampler"]
+__all__ = [
+    "SAMPLERS",
+    "UNIFORM_SHARE",
+    "check_sampler",
+    "disagreement_score",
+    "entropy_score",
+    "pick_candidates",
+]
 
 
 def disagreement_score(probs: np.ndarray) -> np.ndarray:
@@ -32,7 +42,37 @@ SAMPLERS: dict[str, Callable[[np.ndarray], np.ndarray] | None] = {
     "uniform": None,
     "disagreement": disagreement_score,
     "entropy": entropy_score,
+    "mixed": disagreement_score,
 }
+
+#: Share of each batch a sampler fills with randomly drawn candidates instead of top scores.
+UNIFORM_SHARE: dict[str, float] = {
+    "uniform": 1.0,
+    "disagreement": 0.0,
+    "entropy": 0.0,
+    "mixed": 0.5,
+}
+
+
+def pick_candidates(scores: np.ndarray, n: int, n_random: int) -> np.ndarray:
+    """Indices of ``n`` of the candidates: the ``n - n_random`` best ``scores``, then the first
+    ``n_random`` of the others in candidate order (candidates come in random order).
+
+    Candidates scored ``-inf`` (a segment paired with itself) are taken last in both parts.
+
+    Example:
+        >>> pick_candidates(np.array([0.1, 0.9, 0.5, 0.7]), n=3, n_random=1).tolist()
+        [1, 3, 0]
+    """
+    if not 0 <= n_random <= n <= scores.shape[0]:
+        raise ValueError(
+            f"pick_candidates: expected 0 <= n_random <= n <= {scores.shape[0]} candidates; "
+            f"got n={n}, n_random={n_random}"
+        )
+    best = np.argsort(-scores, kind="stable")[: n - n_random]
+    rest = np.setdiff1d(np.arange(scores.shape[0]), best)  # sorted: candidate order
+    rest = rest[np.argsort(np.isneginf(scores[rest]), kind="stable")][:n_random]
+    return np.concatenate([best, rest])
 
 
 def check_sampler(name: str) -> str:

@@ -19,7 +19,7 @@ from gymnasium import spaces
 from pbrl_gym.errors import ConfigError, FeedbackError, QueryError
 from pbrl_gym.query import QueryBatch
 from pbrl_gym.reward_model import PairTensors, RewardModel, RewardModelConfig, step_features
-from pbrl_gym.sampling import SAMPLERS, check_sampler
+from pbrl_gym.sampling import SAMPLERS, UNIFORM_SHARE, check_sampler, pick_candidates
 from pbrl_gym.segments import SegmentBuffer
 from pbrl_gym.spaces import FeatureEncoder, check_supported, space_signature
 from pbrl_gym.store import PreferenceStore, StoredPairs
@@ -163,7 +163,7 @@ class PreferenceSession:
             scores = score(self.reward_model.pair_probabilities(x0, x1))
         # A segment compared with itself teaches nothing: rank such pairs last.
         scores = np.where(seg0.ids == seg1.ids, -np.inf, scores)
-        top = np.argsort(-scores, kind="stable")[:n]
+        top = pick_candidates(scores, n, n_random=int(n * UNIFORM_SHARE[name]))
         ids = np.arange(self._next_pair_id, self._next_pair_id + n, dtype=np.int64)
         self._next_pair_id += n
         return QueryBatch(

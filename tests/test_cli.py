@@ -169,6 +169,7 @@ def test_query_sampler_defaults_to_disagreement_and_can_be_chosen(tmp_path, caps
 
     assert sampler("star") == "disagreement" and sampler("pebble") == "disagreement"
     assert sampler("star", "--sampler", "uniform") == "uniform"
+    assert sampler("pebble", "--sampler", "mixed") == "mixed"
     capsys.readouterr()
     rc = main(["train", "--env", "Pendulum-v1", "--steps", "60", "--out", str(tmp_path / "bad"),
                *TINY, "--sampler", "best"])  # fmt: skip

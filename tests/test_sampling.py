@@ -1,0 +1,59 @@
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+from pbrl_gym import PreferenceEnv
+from pbrl_gym.reward_model import step_features
+from pbrl_gym.sampling import SAMPLERS, UNIFORM_SHARE, pick_candidates
+
+
+def test_every_sampler_has_a_uniform_share():
+    assert set(UNIFORM_SHARE) == set(SAMPLERS)
+    assert UNIFORM_SHARE["uniform"] == 1.0 and UNIFORM_SHARE["disagreement"] == 0.0
+
+
+def test_pick_candidates_takes_the_best_then_the_rest_in_candidate_order():
+    scores = np.array([0.1, 0.9, 0.5, 0.7, 0.3])
+    assert pick_candidates(scores, 3, 0).tolist() == [1, 3, 2]
+    assert pick_candidates(scores, 3, 3).tolist() == [0, 1, 2]
+    assert pick_candidates(scores, 4, 2).tolist() == [1, 3, 0, 2]
+
+
+def test_pick_candidates_takes_self_pairs_last():
+    scores = np.array([-np.inf, 0.2, -np.inf, 0.4])
+    assert pick_candidates(scores, 2, 2).tolist() == [1, 3]
+    assert pick_candidates(scores, 3, 2).tolist() == [3, 1, 0]
+
+
+def test_pick_candidates_rejects_impossible_counts():
+    with pytest.raises(ValueError, match="expected 0 <= n_random <= n <= 3 candidates"):
+        pick_candidates(np.zeros(3), 4, 0)
+    with pytest.raises(ValueError, match="got n=2, n_random=3"):
+        pick_candidates(np.zeros(3), 2, 3)
+
+
+def test_mixed_sampler_fills_half_the_batch_by_disagreement_and_half_at_random():
+    env = PreferenceEnv(
+        gym.make("Pendulum-v1"), segment_length=5, reward_updates=5, ensemble_size=5, seed=0
+    )
+    obs, _ = env.reset(seed=0)
+    for _ in range(100):
+        env.step(env.action_space.sample())
+
+    def std(batch):
+        p = env.reward_model.pair_probabilities(
+            step_features(batch.obs0, batch.act0, batch.absorbing0),
+            step_features(batch.obs1, batch.act1, batch.absorbing1),
+        )
+        return p.std(0)
+
+    uniform = std(env.query(200, sampler="uniform"))
+    mixed = std(env.query(40, sampler="mixed"))
+    assert mixed.shape == (40,)
+    assert mixed[:20].min() >= np.quantile(uniform, 0.7)  # the disputed half
+    # The random half looks like uniform draws: with disagreement alone it would all lie above
+    # the 0.9 quantile (the top 20 of 400 candidates).
+    assert np.median(mixed[20:]) < np.quantile(uniform, 0.9)
+    assert np.median(std(env.query(40, sampler="disagreement"))) >= np.quantile(uniform, 0.9)

@@ -60,6 +60,28 @@ def _table(results: dict, ref: str | None) -> str:
     return "\n".join(lines)
 
 
+def _q_curve_table(results: dict) -> str:
+    """Figure 5b over training: ``(mean Q estimate - mean learned-reward discounted return) /
+    |mean learned-reward discounted return|`` at each evaluation, the means taken over seeds (a
+    ratio of means, so a seed whose return is near 0 does not blow the figure up)."""
+    steps = sorted({int(k) for r in results.values() for c in r["q_curve"] for k in c})
+    if not steps:
+        return ""
+    lines = ["| method | " + " | ".join(f"{s // 1000}k" for s in steps) + " |",
+             "|---|" + "---|" * len(steps)]  # fmt: skip
+    for algo, r in results.items():
+        cells = []
+        for s in steps:
+            pairs = [c[str(s)] for c in r["q_curve"] if c.get(str(s)) is not None]
+            if pairs:
+                q, ret = np.mean(pairs, axis=0)
+                cells.append(f"{100 * (q - ret) / max(abs(ret), 1e-8):+.0f}%")
+            else:
+                cells.append("-")
+        lines.append(f"| {algo} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--env", default="dm_control/cheetah-run-v0")
@@ -113,11 +135,21 @@ def main(argv: list[str] | None = None) -> int:
                 continue
             ev = json.load(open(path))
             rows = [json.loads(x) for x in open(os.path.join(d, "metrics.jsonl"))]
-            r = results.setdefault(a, {"returns": [], "overestimation": [], "sec_per_1k": []})
+            r = results.setdefault(
+                a, {"returns": [], "overestimation": [], "sec_per_1k": [], "q_curve": []}
+            )
+            r["q_curve"].append({
+                str(x["step"]): (x["q/estimate"], x["q/learned_discounted"]) for x in rows
+                if x.get("event") == "eval" and "q/learned_discounted" in x
+            })  # fmt: skip
             r["returns"].append(ev["eval/return_true"])
             r["overestimation"].append(ev.get("q/overestimation_pct"))
             r["sec_per_1k"].append(1000 * rows[-1]["time"] / max(ev["steps"], 1))
     table = _table(results, "sac-true")
+    curve = _q_curve_table({a: r for a, r in results.items() if a != "sac-true"})
+    if curve:
+        table += ("\n\nQ overestimation over training (Figure 5b; mean over the seeds above, "
+                  "1-episode evaluations, the last one 5 episodes):\n\n" + curve)  # fmt: skip
     header = (f"{args.env}, {args.steps} steps, {args.feedback} labels, seeds {args.seeds}, "
               f"extra flags: {' '.join(extra) or '-'}")  # fmt: skip
     print(header + "\n\n" + table)

@@ -59,6 +59,26 @@ def test_observation_is_normalised_image_in_space():
     assert np.all(obs[0] == 0.0) and np.all(obs[:, -1] == 0.0)
 
 
+def test_one_hot_observation_holds_the_same_map_one_channel_per_cell_content():
+    from pbrl_gym.envs.sokoban.render import OBS_COLORS
+
+    rgb = gym.make("pbrl/Sokoban-Push-6x6-2-v0")
+    hot = gym.make("pbrl/Sokoban-Push-6x6-2-v0", observation="one_hot")
+    assert hot.observation_space.shape == (6, 6, 7)
+    check_env(hot.unwrapped)
+    a, _ = rgb.reset(seed=3)
+    b, _ = hot.reset(seed=3)
+    for action in [4, 6, 1, 7, 2, 5, 0, 3] * 4:
+        assert hot.observation_space.contains(b)
+        assert np.all(b.sum(-1) == 1.0)
+        np.testing.assert_array_equal(OBS_COLORS[b.argmax(-1)], a)  # same cells
+        a, ra, *_ = rgb.step(action)
+        b, rb, *_ = hot.step(action)
+        assert ra == rb
+    with pytest.raises(ConfigError, match=r"observation in \['one_hot', 'rgb'\], got 'gray'"):
+        SokobanEnv(observation="gray")
+
+
 def test_same_seed_same_room_and_fresh_rooms_without_seed():
     env = gym.make("pbrl/Sokoban-Push-7x7-2-v0")
     a, _ = env.reset(seed=42)

@@ -3,7 +3,10 @@
 Observation: the map as an ``(H, W, 3)`` float32 image with **one pixel per cell**, the RGB
 colour of the cell's content divided by 255 (gym-sokoban's ``tiny_rgb_array`` palette, see
 :data:`pbrl_gym.envs.sokoban.render.OBS_COLORS`). Every cell content has its own colour, so the
-observation determines the state and can be hashed.
+observation determines the state and can be hashed. With ``observation="one_hot"`` the map is
+instead ``(H, W, 7)`` with **one channel per cell content** (:data:`CELL_NAMES` order), 1 where
+the cell holds it and 0 elsewhere: the same information, without a network having to tell
+colours apart.
 
 Actions (``Discrete(8)``): ``0-3`` move left, right, up, down without pushing (blocked by a box),
 ``4-7`` push left, right, up, down (push the box in that direction if the cell behind it is free,
@@ -23,7 +26,12 @@ import numpy as np
 from gymnasium import spaces
 
 from pbrl_gym.envs.sokoban.generator import DIRECTIONS, Room, generate_room
-from pbrl_gym.envs.sokoban.render import observation_image, render_frame
+from pbrl_gym.envs.sokoban.render import (
+    CELL_NAMES,
+    observation_image,
+    one_hot_observation,
+    render_frame,
+)
 from pbrl_gym.errors import ConfigError
 
 __all__ = ["SokobanEnv", "ACTION_NAMES"]
@@ -42,6 +50,8 @@ ACTION_NAMES: tuple[str, ...] = (
 
 _WALL, _FLOOR, _TARGET, _BOX_ON_TARGET, _BOX, _PLAYER, _PLAYER_ON_TARGET = range(7)
 
+_OBSERVATIONS = {"rgb": observation_image, "one_hot": one_hot_observation}
+
 
 class SokobanEnv(gym.Env[np.ndarray, np.int64]):
     """Sokoban with a new random solvable room at every reset.
@@ -53,6 +63,8 @@ class SokobanEnv(gym.Env[np.ndarray, np.int64]):
         step_penalty: Reward added at every step.
         box_reward: Reward for pushing a box onto a target (its negative for pushing one off).
         finish_reward: Extra reward when every box is on a target.
+        observation: ``"rgb"`` (one RGB pixel per cell, the default) or ``"one_hot"`` (one
+            channel per cell content).
 
     ``reset(options={"room": room})`` starts from a given :class:`Room` instead of a random one.
 
@@ -74,6 +86,7 @@ class SokobanEnv(gym.Env[np.ndarray, np.int64]):
         step_penalty: float = -0.1,
         box_reward: float = 1.0,
         finish_reward: float = 10.0,
+        observation: str = "rgb",
     ) -> None:
         if len(dim_room) != 2 or min(dim_room) < 4:
             raise ConfigError(
@@ -86,6 +99,12 @@ class SokobanEnv(gym.Env[np.ndarray, np.int64]):
                 f"SokobanEnv: expected render_mode in {self.metadata['render_modes']} or None, "
                 f"got {render_mode!r}."
             )
+        if observation not in _OBSERVATIONS:
+            raise ConfigError(
+                f"SokobanEnv: expected observation in {sorted(_OBSERVATIONS)}, got {observation!r}."
+            )
+        self.observation = observation
+        self._observe = _OBSERVATIONS[observation]
         self.dim_room = (int(dim_room[0]), int(dim_room[1]))
         self.num_boxes = int(num_boxes)
         self.render_mode = render_mode
@@ -93,7 +112,8 @@ class SokobanEnv(gym.Env[np.ndarray, np.int64]):
         self.box_reward = float(box_reward)
         self.finish_reward = float(finish_reward)
         h, w = self.dim_room
-        self.observation_space = spaces.Box(0.0, 1.0, (h, w, 3), np.float32)
+        channels = 3 if observation == "rgb" else len(CELL_NAMES)
+        self.observation_space = spaces.Box(0.0, 1.0, (h, w, channels), np.float32)
         self.action_space = spaces.Discrete(8)
         self._grid = np.zeros(self.dim_room, np.int64)
         self._targets: frozenset[tuple[int, int]] = frozenset()
@@ -118,7 +138,8 @@ class SokobanEnv(gym.Env[np.ndarray, np.int64]):
             options: Optional ``{"room": Room}`` to start from a fixed room.
 
         Returns:
-            ``(obs, info)`` with obs ``(H, W, 3)`` float32 and info as in :meth:`step`.
+            ``(obs, info)``: obs ``(H, W, 3)`` (or ``(H, W, 7)`` one-hot) float32, info as in
+            :meth:`step`.
         """
         super().reset(seed=seed)
         room = (options or {}).get("room")
@@ -141,7 +162,7 @@ class SokobanEnv(gym.Env[np.ndarray, np.int64]):
             grid[cell] = _BOX_ON_TARGET if cell in self._targets else _BOX
         self._player = room.player
         grid[self._player] = _PLAYER_ON_TARGET if self._player in self._targets else _PLAYER
-        return observation_image(grid), self._info()
+        return self._observe(grid), self._info()
 
     def _free(self, cell: tuple[int, int]) -> bool:
         return self._grid[cell] in (_FLOOR, _TARGET)
@@ -186,7 +207,7 @@ class SokobanEnv(gym.Env[np.ndarray, np.int64]):
         terminated = self._boxes == self._targets
         if terminated:
             reward += self.finish_reward
-        return observation_image(self._grid), float(reward), bool(terminated), False, self._info()
+        return self._observe(self._grid), float(reward), bool(terminated), False, self._info()
 
     def _info(self) -> dict[str, Any]:
         on = len(self._boxes & self._targets)

@@ -8,7 +8,14 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["CELL_NAMES", "OBS_COLORS", "observation_image", "render_frame", "TILE_SIZE"]
+__all__ = [
+    "CELL_NAMES",
+    "OBS_COLORS",
+    "observation_image",
+    "one_hot_observation",
+    "render_frame",
+    "TILE_SIZE",
+]
 
 #: Cell codes, in the order of their integer value (the gym-sokoban convention plus code 6).
 CELL_NAMES: tuple[str, ...] = (
@@ -102,6 +109,25 @@ def observation_image(grid: np.ndarray) -> np.ndarray:
         (1, 2, 3)
     """
     return OBS_COLORS[grid]
+
+
+def one_hot_observation(grid: np.ndarray) -> np.ndarray:
+    """Map cell codes to one channel per cell content (the order of :data:`CELL_NAMES`).
+
+    Args:
+        grid: ``(H, W)`` integer cell codes.
+
+    Returns:
+        ``(H, W, 7)`` float32, 1 in the channel of each cell's content and 0 elsewhere.
+
+    Example:
+        >>> one_hot_observation(np.array([[0, 5]]))[0, 1].tolist()
+        [0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0]
+    """
+    return _ONE_HOT[grid]
+
+
+_ONE_HOT = np.eye(len(CELL_NAMES), dtype=np.float32)
 
 
 def render_frame(grid: np.ndarray) -> np.ndarray:

@@ -7,6 +7,10 @@ Parts (``--part``):
   with a PreferenceEnv reward model, and one full Eq. (11) sweep over it.
 * ``baseline``: the uniformly random policy under the same evaluation protocol.
 * ``report``: merge the runs of several ``learn`` tags (``--merge``) into one table.
+* ``diagnose``: train the true-reward DQN, then sort its greedy and epsilon-greedy evaluation
+  episodes into solved / stuck in one state / cycling / other (and count deadlocked boxes), and
+  compare ``max_a Q(s0, a)`` at the start states with the optimal discounted return from the
+  solver's shortest plan.
 * ``overhead``: STAR vs discrete PEBBLE trained in alternating chunks on one machine; the wall
   time difference is the cost of Q-hat (Eq. (11)) and L_reg.
 * ``learn``: STAR-discrete, discrete PEBBLE and the true-reward DQN on Push-5x5-1 and Push-6x6-1
@@ -39,6 +43,7 @@ import pbrl_gym
 import pbrl_gym.envs
 from agents.dqn import PEBBLEDQN, STARDQN, DiscreteAgentConfig, DQNConfig, TrueRewardDQN
 from agents.graph_q import GraphQConfig, TransitionGraph
+from pbrl_gym.envs.sokoban import solve as solve_room
 
 RESULTS = Path(__file__).resolve().parent / "results"
 
@@ -132,8 +137,8 @@ def bench_graph(env_id: str, transitions: int) -> None:
     )
 
 
-def _evaluate(agent: Any, env_id: str, episodes: int) -> tuple[float, float]:
-    env = gym.make(env_id)
+def _evaluate(agent: Any, env_id: str, episodes: int, obs: str = "rgb") -> tuple[float, float]:
+    env = gym.make(env_id, observation=obs)
     returns, solved = [], []
     for i in range(episodes):
         obs, _ = env.reset(seed=100_000 + i)
@@ -150,7 +155,7 @@ def _evaluate(agent: Any, env_id: str, episodes: int) -> tuple[float, float]:
 def _dqn_config(args: argparse.Namespace) -> DQNConfig:
     return DQNConfig(
         hidden_sizes=tuple(args.hidden), batch_size=args.batch_size, gamma=args.gamma,
-        double_q=args.double_q, eps_decay_steps=max(1, args.steps // 2),
+        double_q=args.double_q, eps_decay_steps=max(1, args.steps // 2), network=args.network,
     )  # fmt: skip
 
 
@@ -164,7 +169,7 @@ def _run(algo: str, env_id: str, labels: int, seed: int, args: argparse.Namespac
         queries_per_feedback=max(1, labels // args.rounds),
         buffer_size=args.steps,
     )  # fmt: skip
-    base = gym.make(env_id)
+    base = gym.make(env_id, observation=args.obs)
     if algo == "dqn-true":
         agent: Any = TrueRewardDQN(base, cfg, seed=seed)
     else:
@@ -182,11 +187,11 @@ def _run(algo: str, env_id: str, labels: int, seed: int, args: argparse.Namespac
     start = time.perf_counter()
     agent.learn(args.steps, logger=log)
     wall = time.perf_counter() - start
-    ret, solve = _evaluate(agent, env_id, args.eval_episodes)
+    ret, solve = _evaluate(agent, env_id, args.eval_episodes, args.obs)
     tail = [e for e in episodes if e[0] > 0.8 * args.steps]
     return {
         "algo": algo, "env": env_id, "labels": labels if algo != "dqn-true" else None,
-        "gamma": args.gamma, "double_q": args.double_q,
+        "gamma": args.gamma, "double_q": args.double_q, "obs": args.obs, "network": args.network,
         "seed": seed, "eval_return": ret, "eval_solve_rate": solve,
         "train_return_last20": float(np.mean([e[1] for e in tail])) if tail else float("nan"),
         "train_solve_last20": float(np.mean([e[2] for e in tail])) if tail else float("nan"),
@@ -198,14 +203,15 @@ def _run(algo: str, env_id: str, labels: int, seed: int, args: argparse.Namespac
 def _learn_table(runs: list[dict]) -> list[str]:
     table = [
         "| env | algo | labels | seeds | eval return | eval solve rate | train return (last 20%) |"
-        " train solve (last 20%) | wall s | graph share | gamma | double Q |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+        " train solve (last 20%) | wall s | graph share | gamma | double Q | obs / net |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     groups: dict[tuple, list[dict]] = {}
     for r in runs:
         key = (r["env"], r["algo"], r["labels"], r.get("gamma"), r.get("double_q"))
+        key += (r.get("obs") or "rgb", r.get("network") or "mlp")
         groups.setdefault(key, []).append(r)
-    for (env_id, algo, labels, gamma, double_q), rs in groups.items():
+    for (env_id, algo, labels, gamma, double_q, obs, net), rs in groups.items():
 
         def ms(key: str, rs: list[dict] = rs) -> str:
             v = np.array([r[key] for r in rs], float)
@@ -217,7 +223,7 @@ def _learn_table(runs: list[dict]) -> list[str]:
             f"{len(rs)} | {ms('eval_return')} | {ms('eval_solve_rate')} | "
             f"{ms('train_return_last20')} | {ms('train_solve_last20')} | {ms('wall_s')} | "
             f"{100 * share:.2f}% | {gamma if gamma is not None else '-'} | "
-            f"{'-' if double_q is None else ('yes' if double_q else 'no')} |"
+            f"{'-' if double_q is None else ('yes' if double_q else 'no')} | {obs} / {net} |"
         )
     return table
 
@@ -252,7 +258,7 @@ def bench_report(args: argparse.Namespace) -> None:
         if not path.exists():
             raise SystemExit(f"--merge {tag}: expected {path}, written by --part learn --tag {tag}")
         saved = json.loads(path.read_text())
-        defaults = {k: saved["args"].get(k) for k in ("gamma", "double_q")}
+        defaults = {k: saved["args"].get(k) for k in ("gamma", "double_q", "obs", "network")}
         runs += [{**defaults, **r} for r in saved["runs"]]
     payload = {"machine": _machine(), "merged": args.merge, "runs": runs}
     _write(args.tag, payload, _learn_table(runs))
@@ -318,11 +324,109 @@ def bench_overhead(args: argparse.Namespace) -> None:
     _write("overhead", {"machine": _machine(), "args": vars(args), **row}, table)
 
 
+def _plan_return(env_id: str, room: Any, plan: list[int], gamma: float) -> float:
+    """Discounted true return of executing ``plan`` from ``room``."""
+    env = gym.make(env_id).unwrapped
+    env.reset(options={"room": room})
+    return float(sum(gamma**t * env.step(a)[1] for t, a in enumerate(plan)))
+
+
+def _corner_box(room: Any) -> bool:
+    """A box off target with walls on two adjacent sides can never move again."""
+    w = room.walls
+    return any(
+        ((r + dr, c) in w) and ((r, c + dc) in w)
+        for r, c in room.boxes - room.targets
+        for dr in (-1, 1)
+        for dc in (-1, 1)
+    )
+
+
+def bench_diagnose(args: argparse.Namespace) -> None:
+    torch.set_num_threads(1)
+    env_id = args.extra_envs[0] if args.extra_envs else "pbrl/Sokoban-Push-6x6-1-v0"
+    rows, table = [], [
+        "| env | obs / net | seed | training rooms | policy | solved | stuck in 1 state | "
+        "cycling (2-4 states) | other | deadlocked box | mean max_a Q(s0) | mean optimal return | "
+        "Q spread at stuck states |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]  # fmt: skip
+    for seed in args.seeds:
+        cfg = DiscreteAgentConfig(
+            dqn=_dqn_config(args), seed_steps=args.seed_steps, pretrain_steps=0,
+            buffer_size=args.steps,
+        )  # fmt: skip
+        agent = TrueRewardDQN(gym.make(env_id, observation=args.obs), cfg, seed=seed)
+        rooms = [0]  # one new room per training episode
+
+        def count(event: str, step: int, info: dict, rooms: list[int] = rooms) -> None:
+            rooms[0] += event == "episode"
+
+        agent.learn(args.steps, logger=count)
+        rng = np.random.default_rng(seed)
+        for eps in (0.0, 0.05):
+            env = gym.make(env_id, observation=args.obs)
+            counts = dict.fromkeys(("solved", "stuck", "cycling", "other", "deadlock"), 0)
+            q0, v0, spread = [], [], []
+            for i in range(args.eval_episodes):
+                obs, _ = env.reset(seed=100_000 + i)
+                plan = solve_room(env.unwrapped.room)
+                if eps == 0.0 and plan is not None:
+                    q0.append(float(agent.q_values(obs).max()))
+                    v0.append(_plan_return(env_id, env.unwrapped.room, plan, args.gamma))
+                seen, done, info = [], False, {}
+                while not done:
+                    explore = rng.random() < eps
+                    a = (
+                        int(rng.integers(8))
+                        if explore
+                        else int(agent.predict(obs, deterministic=True))
+                    )
+                    obs, _, terminated, truncated, info = env.step(a)
+                    done = terminated or truncated
+                    seen.append(obs.tobytes())
+                distinct = len(set(seen[-20:]))
+                kind = (
+                    "solved" if info["success"] else
+                    "stuck" if distinct == 1 else "cycling" if distinct <= 4 else "other"
+                )  # fmt: skip
+                counts[kind] += 1
+                counts["deadlock"] += int(not info["success"] and _corner_box(env.unwrapped.room))
+                if kind == "stuck":
+                    q = agent.q_values(obs).detach().numpy().ravel()
+                    spread.append(float(q.max() - q.min()))
+            row = {
+                "env": env_id, "obs": args.obs, "network": args.network, "seed": seed,
+                "epsilon": eps, "steps": args.steps, "gamma": args.gamma, **counts,
+                "episodes": args.eval_episodes, "training_rooms": rooms[0],
+                "mean_max_q0": float(np.mean(q0)) if q0 else None,
+                "mean_optimal_return": float(np.mean(v0)) if v0 else None,
+                "stuck_q_spread": float(np.mean(spread)) if spread else None,
+            }  # fmt: skip
+            rows.append(row)
+            print(json.dumps(row), flush=True)
+
+            def f(v: float | None) -> str:
+                return "-" if v is None else f"{v:.2f}"
+
+            table.append(
+                f"| {env_id.split('/')[1]} | {args.obs} / {args.network} | {seed} | "
+                f"{row['training_rooms']} | "
+                f"{'greedy' if eps == 0 else f'eps {eps}'} | {counts['solved']} | "
+                f"{counts['stuck']} | {counts['cycling']} | {counts['other']} | "
+                f"{counts['deadlock']} | {f(row['mean_max_q0'])} | "
+                f"{f(row['mean_optimal_return'])} | {f(row['stuck_q_spread'])} |"
+            )
+            _write(args.tag, {"machine": _machine(), "args": vars(args), "rows": rows}, table,
+                   echo=False)  # fmt: skip
+    print("\n".join(table))
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     p.add_argument(
         "--part",
-        choices=["speed", "graph", "learn", "overhead", "baseline", "report"],
+        choices=["speed", "graph", "learn", "overhead", "baseline", "report", "diagnose"],
         required=True,
     )
     p.add_argument("--resets", type=int, default=2000, help="resets per env (speed)")
@@ -343,6 +447,8 @@ def main() -> None:
     p.add_argument("--eval-episodes", type=int, default=30)
     p.add_argument("--gamma", type=float, default=0.99, help="discount (Table 8a: 0.99)")
     p.add_argument("--double-q", action="store_true", help="Double DQN targets")
+    p.add_argument("--obs", choices=["rgb", "one_hot"], default="rgb", help="Sokoban observation")
+    p.add_argument("--network", choices=["mlp", "cnn"], default="mlp", help="Q-network")
     p.add_argument("--temperature", type=float, default=1.0, help="STAR's pi-hat temperature")
     p.add_argument(
         "--algos", nargs="+", default=["star-discrete", "pebble-discrete", "dqn-true"],
@@ -363,6 +469,8 @@ def main() -> None:
         bench_baseline(args)
     elif args.part == "report":
         bench_report(args)
+    elif args.part == "diagnose":
+        bench_diagnose(args)
     else:
         bench_learn(args)
 

@@ -6,6 +6,8 @@ Parts (``--part``):
 * ``graph``: time to relabel a full :class:`agents.graph_q.TransitionGraph` of Sokoban transitions
   with a PreferenceEnv reward model, and one full Eq. (11) sweep over it.
 * ``baseline``: the uniformly random policy under the same evaluation protocol.
+* ``rooms``: how often rooms repeat: distinct rooms among ``--resets`` resets of every id, and
+  the share of rooms from other reset seeds (the evaluation seeds) that are among them.
 * ``report``: merge the runs of several ``learn`` tags (``--merge``) into one table.
 * ``diagnose``: train the true-reward DQN, then sort its greedy and epsilon-greedy evaluation
   episodes into solved / stuck in one state / cycling / other (and count deadlocked boxes), and
@@ -87,6 +89,26 @@ def bench_speed(n: int) -> None:
         rows.append({"env": env_id, "resets_per_s": resets, "steps_per_s": steps})
         table.append(f"| {env_id} | {resets:,.0f} | {steps:,.0f} |")
     _write("speed", {"machine": _machine(), "resets": n, "rows": rows}, table)
+
+
+def bench_rooms(n: int) -> None:
+    rows = []
+    table = ["| env | distinct rooms in resets | evaluation rooms already seen |", "|---|---|---|"]
+    for env_id in pbrl_gym.envs.SOKOBAN_IDS:
+        env = gym.make(env_id).unwrapped
+        seen = set()
+        for i in range(n):
+            env.reset(seed=i)
+            seen.add(env.room)
+        fresh = 1000
+        again = 0
+        for i in range(fresh):
+            env.reset(seed=100_000 + i)
+            again += env.room in seen
+        share = again / fresh
+        rows.append({"env": env_id, "resets": n, "distinct": len(seen), "seen_share": share})
+        table.append(f"| {env_id} | {len(seen)} of {n} | {share:.2f} of {fresh} |")
+    _write("rooms", {"machine": _machine(), "rows": rows}, table)
 
 
 def bench_graph(env_id: str, transitions: int) -> None:
@@ -426,7 +448,7 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     p.add_argument(
         "--part",
-        choices=["speed", "graph", "learn", "overhead", "baseline", "report", "diagnose"],
+        choices=["speed", "graph", "learn", "overhead", "baseline", "report", "diagnose", "rooms"],
         required=True,
     )
     p.add_argument("--resets", type=int, default=2000, help="resets per env (speed)")
@@ -469,6 +491,8 @@ def main() -> None:
         bench_baseline(args)
     elif args.part == "report":
         bench_report(args)
+    elif args.part == "rooms":
+        bench_rooms(args.resets)
     elif args.part == "diagnose":
         bench_diagnose(args)
     else:

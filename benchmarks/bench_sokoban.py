@@ -12,7 +12,9 @@ Parts (``--part``):
 * ``diagnose``: train the true-reward DQN, then sort its greedy and epsilon-greedy evaluation
   episodes into solved / stuck in one state / cycling / other (and count deadlocked boxes), and
   compare ``max_a Q(s0, a)`` at the start states with the optimal discounted return from the
-  solver's shortest plan.
+  solver's shortest plan. ``--room-pool K`` trains on K fixed rooms (those of reset seeds
+  ``0..K-1``) and evaluates on the first of them, which separates learning rooms from
+  generalising to new ones.
 * ``overhead``: STAR vs discrete PEBBLE trained in alternating chunks on one machine; the wall
   time difference is the cost of Q-hat (Eq. (11)) and L_reg.
 * ``learn``: STAR-discrete, discrete PEBBLE and the true-reward DQN on Push-5x5-1 and Push-6x6-1
@@ -364,6 +366,20 @@ def _corner_box(room: Any) -> bool:
     )
 
 
+class _RoomPool(gym.Wrapper):
+    """Each reset starts one of ``rooms``, drawn with the env's RNG."""
+
+    def __init__(self, env: gym.Env, rooms: list[Any]) -> None:
+        super().__init__(env)
+        self.rooms = rooms
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None) -> Any:
+        if seed is not None:
+            self.env.reset(seed=seed)  # seeds np_random
+        room = self.rooms[int(self.env.unwrapped.np_random.integers(len(self.rooms)))]
+        return self.env.reset(options={"room": room})
+
+
 def bench_diagnose(args: argparse.Namespace) -> None:
     torch.set_num_threads(1)
     env_id = args.extra_envs[0] if args.extra_envs else "pbrl/Sokoban-Push-6x6-1-v0"
@@ -378,7 +394,13 @@ def bench_diagnose(args: argparse.Namespace) -> None:
             dqn=_dqn_config(args), seed_steps=args.seed_steps, pretrain_steps=0,
             buffer_size=args.steps,
         )  # fmt: skip
-        agent = TrueRewardDQN(gym.make(env_id, observation=args.obs), cfg, seed=seed)
+        pool = []
+        for i in range(args.room_pool):
+            gen = gym.make(env_id).unwrapped
+            gen.reset(seed=i)
+            pool.append(gen.room)
+        train_env = gym.make(env_id, observation=args.obs)
+        agent = TrueRewardDQN(_RoomPool(train_env, pool) if pool else train_env, cfg, seed=seed)
         rooms = [0]  # one new room per training episode
 
         def count(event: str, step: int, info: dict, rooms: list[int] = rooms) -> None:
@@ -391,7 +413,8 @@ def bench_diagnose(args: argparse.Namespace) -> None:
             counts = dict.fromkeys(("solved", "stuck", "cycling", "other", "deadlock"), 0)
             q0, v0, spread = [], [], []
             for i in range(args.eval_episodes):
-                obs, _ = env.reset(seed=100_000 + i)
+                start = {"room": pool[i % len(pool)]} if pool else None
+                obs, _ = env.reset(seed=100_000 + i, options=start)
                 plan = solve_room(env.unwrapped.room)
                 if eps == 0.0 and plan is not None:
                     q0.append(float(agent.q_values(obs).max()))
@@ -421,6 +444,7 @@ def bench_diagnose(args: argparse.Namespace) -> None:
                 "env": env_id, "obs": args.obs, "network": args.network, "seed": seed,
                 "epsilon": eps, "steps": args.steps, "gamma": args.gamma, **counts,
                 "episodes": args.eval_episodes, "training_rooms": rooms[0],
+                "room_pool": args.room_pool,
                 "mean_max_q0": float(np.mean(q0)) if q0 else None,
                 "mean_optimal_return": float(np.mean(v0)) if v0 else None,
                 "stuck_q_spread": float(np.mean(spread)) if spread else None,
@@ -433,7 +457,7 @@ def bench_diagnose(args: argparse.Namespace) -> None:
 
             table.append(
                 f"| {env_id.split('/')[1]} | {args.obs} / {args.network} | {seed} | "
-                f"{row['training_rooms']} | "
+                f"{row['training_rooms']}{f' (pool of {len(pool)})' if pool else ''} | "
                 f"{'greedy' if eps == 0 else f'eps {eps}'} | {counts['solved']} | "
                 f"{counts['stuck']} | {counts['cycling']} | {counts['other']} | "
                 f"{counts['deadlock']} | {f(row['mean_max_q0'])} | "
@@ -476,6 +500,7 @@ def main() -> None:
         "--algos", nargs="+", default=["star-discrete", "pebble-discrete", "dqn-true"],
         choices=["star-discrete", "pebble-discrete", "dqn-true"],
     )  # fmt: skip
+    p.add_argument("--room-pool", type=int, default=0, help="train on this many rooms (diagnose)")
     p.add_argument("--tag", default="learn", help="results go to results/sokoban_<tag>.*")
     p.add_argument("--chunk", type=int, default=500, help="steps per alternation (overhead)")
     p.add_argument("--merge", nargs="+", default=[], help="learn tags to merge (report)")

@@ -148,8 +148,9 @@ def main(argv: list[str] | None = None) -> int:
     table = _table(results, "sac-true")
     curve = _q_curve_table({a: r for a, r in results.items() if a != "sac-true"})
     if curve:
-        table += ("\n\nQ overestimation over training (Figure 5b; mean over the seeds above, "
-                  "1-episode evaluations, the last one 5 episodes):\n\n" + curve)  # fmt: skip
+        table += ("\n\nQ overestimation over training (Figure 5b; means over the seeds above "
+                  "of Q and of the learned-reward return, then their ratio; 1-episode "
+                  "evaluations, the last one 5 episodes):\n\n" + curve)  # fmt: skip
     header = (f"{args.env}, {args.steps} steps, {args.feedback} labels, seeds {args.seeds}, "
               f"extra flags: {' '.join(extra) or '-'}")  # fmt: skip
     print(header + "\n\n" + table)

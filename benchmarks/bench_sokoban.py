@@ -348,9 +348,8 @@ def bench_overhead(args: argparse.Namespace) -> None:
     _write("overhead", {"machine": _machine(), "args": vars(args), **row}, table)
 
 
-def _plan_return(env_id: str, room: Any, plan: list[int], gamma: float) -> float:
-    """Discounted true return of executing ``plan`` from ``room``."""
-    env = gym.make(env_id).unwrapped
+def _plan_return(env: gym.Env, room: Any, plan: list[int], gamma: float) -> float:
+    """Discounted true return of executing ``plan`` from ``room`` in the unwrapped ``env``."""
     env.reset(options={"room": room})
     return float(sum(gamma**t * env.step(a)[1] for t, a in enumerate(plan)))
 
@@ -389,16 +388,16 @@ def bench_diagnose(args: argparse.Namespace) -> None:
         "Q spread at stuck states |",
         "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]  # fmt: skip
+    planner = gym.make(env_id).unwrapped  # generates the pool's rooms, replays solver plans
+    pool = []
+    for i in range(args.room_pool):
+        planner.reset(seed=i)
+        pool.append(planner.room)
     for seed in args.seeds:
         cfg = DiscreteAgentConfig(
             dqn=_dqn_config(args), seed_steps=args.seed_steps, pretrain_steps=0,
             buffer_size=args.steps,
         )  # fmt: skip
-        pool = []
-        for i in range(args.room_pool):
-            gen = gym.make(env_id).unwrapped
-            gen.reset(seed=i)
-            pool.append(gen.room)
         train_env = gym.make(env_id, observation=args.obs)
         agent = TrueRewardDQN(_RoomPool(train_env, pool) if pool else train_env, cfg, seed=seed)
         rooms = [0]  # one new room per training episode
@@ -418,7 +417,7 @@ def bench_diagnose(args: argparse.Namespace) -> None:
                 plan = solve_room(env.unwrapped.room)
                 if eps == 0.0 and plan is not None:
                     q0.append(float(agent.q_values(obs).max()))
-                    v0.append(_plan_return(env_id, env.unwrapped.room, plan, args.gamma))
+                    v0.append(_plan_return(planner, env.unwrapped.room, plan, args.gamma))
                 seen, done, info = [], False, {}
                 while not done:
                     explore = rng.random() < eps

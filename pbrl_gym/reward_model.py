@@ -4,6 +4,12 @@ Every member is an MLP ``[obs, act, absorbing] -> tanh(.)`` in ``[-1, 1]``. The 
 as stacked weight tensors with a leading member dimension, so one forward or backward pass serves
 the whole ensemble (``torch.baddbmm``), never a Python loop over members.
 
+Input normalisation: by default every input feature is standardised by the mean and standard
+deviation of the labelled steps (recomputed at each :meth:`RewardModel.train` call, the standard
+deviation floored at ``1e-2``; the absorbing flag is left as is). Features on very different
+scales (MuJoCo joint velocities next to joint angles) otherwise dominate the randomly initialised
+network, and a reward fitted to a hundred labels generalises poorly to new behaviour.
+
 Termination handling: a segment that reaches a terminal state is padded with an *absorbing state*
 (all-zero observation and action, absorbing flag 1) whose reward the model learns like any other
 step. Rewards handed to agents are the learned reward *minus the absorbing state's learned reward*
@@ -32,6 +38,7 @@ from pbrl_gym.spaces import FeatureEncoder
 __all__ = ["RewardModelConfig", "EnsembleMLP", "RewardModel", "PairTensors"]
 
 _NOT_ABSORBING = np.zeros((1, 1), dtype=np.float32)
+_STD_FLOOR = 1e-2
 
 
 @dataclass(frozen=True)
@@ -52,6 +59,9 @@ class RewardModelConfig:
     """Passes over all stored pairs per :meth:`RewardModel.train` call (PEBBLE's reward_update)."""
     early_stop_accuracy: float | None = 0.97
     """Stop an update once the epoch's training accuracy exceeds this (PEBBLE); None disables."""
+    normalize_inputs: bool = True
+    """Standardise input features by the labelled steps' mean and std (see the module docs);
+    False feeds raw features, as PEBBLE does."""
 
     def __post_init__(self) -> None:
         if self.ensemble_size < 1:
@@ -166,6 +176,10 @@ class RewardModel:
         )
         self.optimizer = torch.optim.Adam(self.net.parameters(), lr=self.config.lr)
         self.num_updates = 0
+        self.input_mean = np.zeros(self.in_dim, np.float32)
+        """Per-feature shift of the inputs (zeros until the first normalised training call)."""
+        self.input_std = np.ones(self.in_dim, np.float32)
+        """Per-feature scale of the inputs (ones until the first normalised training call)."""
         self._refresh_cache()
 
     # ------------------------------------------------------------------ inference
@@ -175,9 +189,13 @@ class RewardModel:
             w = [w.detach().numpy().copy() for w in self.net.weights]
             self._np_b = [b.detach().numpy().copy() for b in self.net.biases]
         m, d, h = w[0].shape
-        # First layer of all members as one (D, M*H) matrix: a single GEMM for the ensemble.
-        self._np_w0 = np.ascontiguousarray(w[0].transpose(1, 0, 2).reshape(d, m * h))
-        self._np_b0 = self._np_b[0].reshape(1, m * h)
+        # First layer of all members as one (D, M*H) matrix: a single GEMM for the ensemble,
+        # with the input normalisation folded in: ((x - mu) / sd) @ W = x @ (W / sd) - (mu / sd) @ W.
+        w0 = w[0].transpose(1, 0, 2).reshape(d, m * h) / self.input_std[:, None]
+        self._np_w0 = np.ascontiguousarray(w0, dtype=np.float32)
+        self._np_b0 = (self._np_b[0].reshape(1, m * h) - self.input_mean[None, :] @ w0).astype(
+            np.float32
+        )
         self._np_w = w
         absorbing = np.zeros((1, self.in_dim), dtype=np.float32)
         absorbing[0, -1] = 1.0
@@ -203,6 +221,24 @@ class RewardModel:
             else:
                 h = np.maximum(h, 0.01 * h)
         return h[..., 0]
+
+    def _forward(self, x: torch.Tensor) -> torch.Tensor:
+        """Raw member rewards of unnormalised features ``x: (M, N, D)`` or ``(N, D)``."""
+        mean = torch.from_numpy(self.input_mean)
+        std = torch.from_numpy(self.input_std)
+        return self.net((x - mean) / std)
+
+    def _fit_normalizer(self, pairs: PairTensors) -> None:
+        """Set the input statistics from the non-absorbing steps of ``pairs``."""
+        x = torch.cat((pairs.x0, pairs.x1)).reshape(-1, self.in_dim)
+        x = x[x[:, -1] == 0]
+        if x.shape[0] < 2:
+            return
+        mean = x.mean(0)
+        std = x.std(0).clamp_min(_STD_FLOOR)
+        mean[-1], std[-1] = 0.0, 1.0  # the absorbing flag
+        self.input_mean = mean.numpy().astype(np.float32)
+        self.input_std = std.numpy().astype(np.float32)
 
     @property
     def absorbing_reward(self) -> np.ndarray:
@@ -272,7 +308,7 @@ class RewardModel:
                 o = obs_feat[start : start + chunk_size]
                 a = act_feat[start : start + chunk_size]
                 x = np.concatenate([o, a, np.zeros((o.shape[0], 1), np.float32)], axis=1)
-                r = self.net(torch.from_numpy(x)) - shift
+                r = self._forward(torch.from_numpy(x)) - shift
                 out[start : start + chunk_size] = r.mean(0).numpy()
         return out
 
@@ -282,7 +318,8 @@ class RewardModel:
 
         Each member draws its own permutation of the pairs every epoch; all members step together
         in one batched pass. Training stops early once an epoch's accuracy exceeds
-        ``config.early_stop_accuracy``.
+        ``config.early_stop_accuracy``. With ``config.normalize_inputs`` the input statistics
+        are first refitted to the non-absorbing steps of ``pairs``.
 
         Args:
             pairs: Stored pairs as tensors.
@@ -301,6 +338,8 @@ class RewardModel:
         t = pairs.x0.shape[1]
         loss_sum = acc_sum = 0.0
         ran = 0
+        if cfg.normalize_inputs:
+            self._fit_normalizer(pairs)
         self.net.train()
         for epoch in range(epochs):
             perm = torch.argsort(torch.rand(m, n, generator=self._gen), dim=1)
@@ -313,8 +352,8 @@ class RewardModel:
                 b = idx.shape[1]
                 x0 = pairs.x0[idx].reshape(m, b * t, -1)
                 x1 = pairs.x1[idx].reshape(m, b * t, -1)
-                r0 = self.net(x0).reshape(m, b, t).sum(-1)
-                r1 = self.net(x1).reshape(m, b, t).sum(-1)
+                r0 = self._forward(x0).reshape(m, b, t).sum(-1)
+                r1 = self._forward(x1).reshape(m, b, t).sum(-1)
                 loss, info = pmr_loss(r0, r1, pairs.labels[idx], cfg.margin)
                 self.optimizer.zero_grad(set_to_none=True)
                 (loss * m).backward()
@@ -349,9 +388,11 @@ class RewardModel:
 
     # ------------------------------------------------------------------ persistence
     def state_dict(self) -> dict[str, Any]:
-        """Weights, optimiser state, generator state and update count."""
+        """Weights, input statistics, optimiser state, generator state and update count."""
         return {
             "net": self.net.state_dict(),
+            "input_mean": self.input_mean.copy(),
+            "input_std": self.input_std.copy(),
             "optimizer": self.optimizer.state_dict(),
             "generator": self._gen.get_state(),
             "num_updates": self.num_updates,
@@ -363,4 +404,9 @@ class RewardModel:
         self.optimizer.load_state_dict(state["optimizer"])
         self._gen.set_state(state["generator"])
         self.num_updates = int(state["num_updates"])
+        # Checkpoints written before input normalisation existed hold raw-feature weights.
+        self.input_mean = np.asarray(
+            state.get("input_mean", np.zeros(self.in_dim)), np.float32
+        ).copy()
+        self.input_std = np.asarray(state.get("input_std", np.ones(self.in_dim)), np.float32).copy()
         self._refresh_cache()

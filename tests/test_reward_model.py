@@ -82,3 +82,66 @@ def test_state_dict_round_trip_and_config_errors():
         RewardModelConfig(ensemble_size=0)
     with pytest.raises(ConfigError, match=r"margin must lie in \[0, 0.5\)"):
         RewardModelConfig(margin=0.5)
+
+
+WIDE = FeatureEncoder(
+    gym.spaces.Box(-np.inf, np.inf, (3,), np.float32), gym.spaces.Box(-1, 1, (2,))
+)
+
+
+def scaled_steps(rng, shape):
+    """Steps whose reward is feature 0 (std 0.01), next to two distractors of std 30."""
+    obs = rng.normal(size=(*shape, 3)).astype(np.float32) * np.float32([0.01, 30.0, 30.0])
+    act = rng.uniform(-1, 1, (*shape, 2)).astype(np.float32)
+    return obs, act
+
+
+def scaled_pairs(n=60, t=10, seed=0):
+    rng = np.random.default_rng(seed)
+    (o0, a0), (o1, a1) = scaled_steps(rng, (n, t)), scaled_steps(rng, (n, t))
+    absorbing = np.zeros((n, t), bool)
+    absorbing[:5, 7:] = True  # a few terminated segments, padded
+    o0[absorbing], a0[absorbing] = 0.0, 0.0
+    labels = (o1[..., 0].sum(1) > o0[..., 0].sum(1)).astype(np.float32)
+    x0 = torch.from_numpy(step_features(o0, a0, absorbing))
+    x1 = torch.from_numpy(step_features(o1, a1, np.zeros((n, t), bool)))
+    return PairTensors(x0, x1, torch.from_numpy(labels))
+
+
+@pytest.mark.parametrize("normalize", [True, False])
+def test_inputs_on_very_different_scales_need_normalisation(normalize):
+    cfg = RewardModelConfig(hidden_sizes=(64, 64), normalize_inputs=normalize)
+    model = RewardModel(WIDE, cfg, seed=0)
+    model.train(scaled_pairs())
+    obs, act = scaled_steps(np.random.default_rng(1), (2000,))
+    corr = np.corrcoef(model.predict(obs, act), obs[:, 0])[0, 1]
+    if normalize:
+        assert corr > 0.8
+    else:  # the distractors dominate the raw-feature network
+        assert corr < 0.5
+
+
+def test_normalisation_statistics_and_the_folded_fast_path():
+    pairs = scaled_pairs()
+    model = RewardModel(WIDE, RewardModelConfig(hidden_sizes=(32,), epochs=2), seed=0)
+    model.train(pairs)
+    x = torch.cat((pairs.x0, pairs.x1)).reshape(-1, 6)
+    x = x[x[:, -1] == 0]
+    np.testing.assert_allclose(model.input_mean[:5], x[:, :5].mean(0), rtol=1e-4, atol=1e-6)
+    floored = np.maximum(x[:, :5].std(0).numpy(), 1e-2)  # feature 0's 0.0099 is floored
+    np.testing.assert_allclose(model.input_std[:5], floored, rtol=1e-4)
+    assert model.input_mean[-1] == 0.0 and model.input_std[-1] == 1.0  # the absorbing flag
+    obs, act = scaled_steps(np.random.default_rng(2), (300,))
+    # predict() folds the statistics into the first layer; relabel() normalises explicitly.
+    np.testing.assert_allclose(model.predict(obs, act), model.relabel(obs, act), atol=1e-4)
+    absorbing = np.zeros((1, 6), np.float32)
+    absorbing[0, -1] = 1.0
+    np.testing.assert_allclose(model.member_rewards(absorbing), 0.0, atol=1e-6)
+    # A checkpoint written without statistics holds raw-feature weights: identity statistics.
+    state = model.state_dict()
+    old = {k: v for k, v in state.items() if not k.startswith("input_")}
+    restored = RewardModel(WIDE, RewardModelConfig(hidden_sizes=(32,)), seed=3)
+    restored.load_state_dict(old)
+    assert (restored.input_mean == 0).all() and (restored.input_std == 1).all()
+    restored.load_state_dict(state)
+    np.testing.assert_array_equal(restored.predict(obs, act), model.predict(obs, act))

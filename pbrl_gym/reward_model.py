@@ -6,7 +6,8 @@ the whole ensemble (``torch.baddbmm``), never a Python loop over members.
 
 Input normalisation: by default every input feature is standardised by the mean and standard
 deviation of the labelled steps (recomputed at each :meth:`RewardModel.train` call, the standard
-deviation floored at ``1e-2``; the absorbing flag is left as is). Features on very different
+deviation floored at ``1e-2``; the absorbing state keeps all-zero normalised features and its
+flag). Features on very different
 scales (MuJoCo joint velocities next to joint angles) otherwise dominate the randomly initialised
 network, and a reward fitted to a hundred labels generalises poorly to new behaviour.
 
@@ -190,7 +191,7 @@ class RewardModel:
             self._np_b = [b.detach().numpy().copy() for b in self.net.biases]
         m, d, h = w[0].shape
         # First layer of all members as one (D, M*H) matrix: a single GEMM for the ensemble,
-        # with the input normalisation folded in: ((x - mu) / sd) @ W = x @ (W / sd) - (mu / sd) @ W.
+        # the input normalisation folded in: ((x - mu) / sd) @ W = x @ (W / sd) - (mu / sd) @ W.
         w0 = w[0].transpose(1, 0, 2).reshape(d, m * h) / self.input_std[:, None]
         self._np_w0 = np.ascontiguousarray(w0, dtype=np.float32)
         self._np_b0 = (self._np_b[0].reshape(1, m * h) - self.input_mean[None, :] @ w0).astype(
@@ -204,6 +205,10 @@ class RewardModel:
     def _members_np(self, x: np.ndarray) -> np.ndarray:
         """``x: (N, D)`` float32 -> raw member rewards ``(M, N)``."""
         n = x.shape[0]
+        absorbing = x[:, -1] > 0.5
+        if absorbing.any():  # the folded normalisation maps the mean features to zero
+            x = x.copy()
+            x[absorbing, :-1] = self.input_mean[:-1]
         m, _, width = self._np_w[0].shape
         h = x @ self._np_w0
         h += self._np_b0
@@ -223,10 +228,13 @@ class RewardModel:
         return h[..., 0]
 
     def _forward(self, x: torch.Tensor) -> torch.Tensor:
-        """Raw member rewards of unnormalised features ``x: (M, N, D)`` or ``(N, D)``."""
-        mean = torch.from_numpy(self.input_mean)
-        std = torch.from_numpy(self.input_std)
-        return self.net((x - mean) / std)
+        """Raw member rewards of unnormalised features ``x: (M, N, D)`` or ``(N, D)``.
+
+        Absorbing steps stay at zero normalised features (and flag 1), as they are unnormalised.
+        """
+        z = (x - torch.from_numpy(self.input_mean)) / torch.from_numpy(self.input_std)
+        flag = x[..., -1:]
+        return self.net(torch.cat((z[..., :-1] * (1.0 - flag), flag), dim=-1))
 
     def _fit_normalizer(self, pairs: PairTensors) -> None:
         """Set the input statistics from the non-absorbing steps of ``pairs``."""

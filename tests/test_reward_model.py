@@ -137,6 +137,16 @@ def test_normalisation_statistics_and_the_folded_fast_path():
     absorbing = np.zeros((1, 6), np.float32)
     absorbing[0, -1] = 1.0
     np.testing.assert_allclose(model.member_rewards(absorbing), 0.0, atol=1e-6)
+    # Absorbing steps keep zero normalised features on both paths.
+    n, t, d = pairs.x0.shape
+    with torch.no_grad():
+        r0 = model._forward(pairs.x0.reshape(n * t, d)).reshape(-1, n, t).sum(-1)
+        r1 = model._forward(pairs.x1.reshape(n * t, d)).reshape(-1, n, t).sum(-1)
+        zero_absorbing = torch.zeros(1, d)
+        zero_absorbing[0, -1] = 1.0
+        assert torch.allclose(model._forward(pairs.x0[0, 7:]), model.net(zero_absorbing))
+    p = model.pair_probabilities(pairs.x0.numpy(), pairs.x1.numpy())
+    np.testing.assert_allclose(p, torch.sigmoid(r1 - r0).numpy(), atol=1e-4)
     # A checkpoint written without statistics holds raw-feature weights: identity statistics.
     state = model.state_dict()
     old = {k: v for k, v in state.items() if not k.startswith("input_")}

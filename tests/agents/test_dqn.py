@@ -275,9 +275,10 @@ def test_star_runs_on_discrete_observation_envs(env_id):
 
 def test_double_q_target_uses_online_argmax_and_target_value():
     nets = QNets.build(3, 3, (8,), seed=0)
+    g = torch.Generator().manual_seed(0)
     with torch.no_grad():
         for p in nets.target.parameters():
-            p.add_(0.5 * torch.randn_like(p))
+            p.add_(0.5 * torch.randn(p.shape, generator=g))
     batch = _batch()
     loss, _ = td_loss(batch, nets, TDConfig(gamma=0.5, double_q=True))
     with torch.no_grad():

@@ -1,0 +1,121 @@
+"""Learned-reward quality on cheetah-run with and without input normalisation.
+
+Replays the feedback schedule of a 100k-step ``bench_star_cheetah.py`` run offline: at 10k, 15k,
+..., 55k steps, 10 pairs of 50-step segments are drawn uniformly from the first ``t`` steps of a
+finished run's replay buffer, labelled by the true reward, and the reward model (the library's
+defaults, ``normalize_inputs`` on or off) is trained on all labels so far. Held out: one
+deterministic episode of each policy in ``--policies`` (checkpoints of other runs, returns from
+about 0 to 300). Prints the Pearson correlation of learned and true per-step reward, the
+preference accuracy on 50-step segment pairs, and the rank correlation of the policies' learned
+and true returns; saves ``benchmarks/results/reward_inputs.json``.
+
+Needs the checkpoints that ``bench_star_cheetah.py --out benchmarks/results/star_cheetah_100k``
+writes.
+
+Usage: python -m benchmarks.bench_reward_inputs
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+import torch
+
+import agents
+from agents.common.envs import make_base_env
+from pbrl_gym.evaluation import Rollouts, reward_agreement
+from pbrl_gym.reward_model import PairTensors, RewardModel, RewardModelConfig, step_features
+
+SEGMENT, EPISODE = 50, 1000
+
+
+def rank_correlation(x: np.ndarray, y: np.ndarray) -> float:
+    """Spearman's rho (no ties expected)."""
+    return float(np.corrcoef(np.argsort(np.argsort(x)), np.argsort(np.argsort(y)))[0, 1])
+
+
+def held_out(runs: Path, policies: list[str], env_id: str) -> Rollouts:
+    obs_l, act_l, rew_l, ep_l = [], [], [], []
+    for i, name in enumerate(policies):
+        agent = agents.load(runs / name / "checkpoint.pt")
+        env = make_base_env(env_id)
+        obs, _ = env.reset(seed=1000)
+        done = False
+        while not done:
+            act = agent.predict(obs, deterministic=True)
+            nxt, reward, terminated, truncated, _ = env.step(act)
+            obs_l.append(obs)
+            act_l.append(act)
+            rew_l.append(reward)
+            ep_l.append(i)
+            obs, done = nxt, terminated or truncated
+        env.close()
+    return Rollouts(
+        np.asarray(obs_l, np.float32), np.asarray(act_l, np.float32),
+        np.asarray(rew_l, np.float64), np.asarray(ep_l),
+    )  # fmt: skip
+
+
+def fit(agent, normalize: bool, seed: int) -> RewardModel:
+    """The reward model after the offline replay of ``agent``'s run's feedback schedule."""
+    rng = np.random.default_rng(seed)
+    encoder, replay = agent.pref_env.reward_model.encoder, agent.replay
+    obs = encoder.encode_obs(replay.obs[: replay.size])
+    act = encoder.encode_act(agent.to_env_action(replay.act[: replay.size]))
+    model = RewardModel(encoder, RewardModelConfig(normalize_inputs=normalize), seed=seed)
+    starts: list[np.ndarray] = []
+    win = np.arange(SEGMENT)
+    for t in range(10_000, 55_001, 5_000):
+        episodes = rng.integers(0, t // EPISODE, (2, 10))
+        starts.append(episodes * EPISODE + rng.integers(0, EPISODE - SEGMENT + 1, (2, 10)))
+        s = np.concatenate(starts, axis=1)
+        w0, w1 = s[0][:, None] + win, s[1][:, None] + win
+        absorbing = np.zeros(w0.shape, bool)
+        x0 = step_features(obs[w0], act[w0], absorbing)
+        x1 = step_features(obs[w1], act[w1], absorbing)
+        labels = (replay.true_reward[w1].sum(1) > replay.true_reward[w0].sum(1)).astype(np.float32)
+        model.train(PairTensors(*map(torch.from_numpy, (x0, x1, labels))))
+    return model
+
+
+def main(argv: list[str] | None = None) -> None:
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--runs", default="benchmarks/results/star_cheetah_100k")
+    p.add_argument("--env", default="dm_control/cheetah-run-v0")
+    p.add_argument("--sources", default="star-uniform-s0,pebble-s0,star-s0")
+    p.add_argument(
+        "--policies",
+        default="sac-true-s0,sac-true-s1,sac-true-s2,star-uniform-s0,"
+        "star-uniform-s1,star-s0,star-s2,pebble-s0,star-sac-s0,star-no-pr-uniform-s1",
+    )
+    p.add_argument("--seeds", default="0,1")
+    args = p.parse_args(argv)
+    torch.set_num_threads(1)
+    runs = Path(args.runs)
+    data = held_out(runs, args.policies.split(","), args.env)
+    true_returns = np.bincount(data.episode, data.true_rewards)
+    print("held-out policies' true returns:", np.round(true_returns, 1).tolist())
+    figures: dict[str, dict[str, float]] = {}
+    for normalize in (False, True):
+        rows = []
+        for source in args.sources.split(","):
+            agent = agents.load(runs / source / "checkpoint.pt")
+            for seed in map(int, args.seeds.split(",")):
+                model = fit(agent, normalize, seed)
+                fig = reward_agreement(model, data, SEGMENT, pairs=4000, seed=0)
+                learned = np.bincount(data.episode, model.predict(data.obs, data.act))
+                fig["policy_rank_correlation"] = rank_correlation(learned, true_returns)
+                rows.append(fig)
+        name = "normalised inputs" if normalize else "raw inputs"
+        figures[name] = {k: float(np.mean([r[k] for r in rows])) for k in rows[0]}
+        figures[name] |= {f"{k}_min": float(np.min([r[k] for r in rows])) for k in rows[0]}
+        print(f"{name:18s} " + " ".join(f"{k}={v:.3f}" for k, v in figures[name].items()))
+    out = Path(__file__).parent / "results" / "reward_inputs.json"
+    out.write_text(json.dumps({"runs": len(rows), "figures": figures}, indent=2))
+
+
+if __name__ == "__main__":
+    main()

@@ -4,12 +4,15 @@ Every member is an MLP ``[obs, act, absorbing] -> tanh(.)`` in ``[-1, 1]``. The 
 as stacked weight tensors with a leading member dimension, so one forward or backward pass serves
 the whole ensemble (``torch.baddbmm``), never a Python loop over members.
 
-Input normalisation: by default every input feature is standardised by the mean and standard
-deviation of the labelled steps (recomputed at each :meth:`RewardModel.train` call, the standard
-deviation floored at ``1e-2``; the absorbing state keeps all-zero normalised features and its
-flag). Features on very different
-scales (MuJoCo joint velocities next to joint angles) otherwise dominate the randomly initialised
-network, and a reward fitted to a hundred labels generalises poorly to new behaviour.
+Input normalisation: by default every *unbounded* input feature (a ``Box`` dimension without
+finite bounds, :attr:`~pbrl_gym.spaces.FeatureEncoder.unbounded`) is standardised by the mean and
+standard deviation of the labelled steps, recomputed at each :meth:`RewardModel.train` call (the
+standard deviation floored at ``1e-2``); the absorbing state keeps all-zero normalised features
+and its flag. Unbounded features on very different scales (MuJoCo joint velocities next to joint
+angles) otherwise dominate the randomly initialised network, and a reward fitted to a hundred
+labels generalises poorly to new behaviour. Bounded features (images in ``[0, 1]``, one-hot
+encodings) are left as they are: a pixel that never changed in the labelled steps would
+otherwise be scaled by 100 when it does.
 
 Termination handling: a segment that reaches a terminal state is padded with an *absorbing state*
 (all-zero observation and action, absorbing flag 1) whose reward the model learns like any other
@@ -61,8 +64,8 @@ class RewardModelConfig:
     early_stop_accuracy: float | None = 0.97
     """Stop an update once the epoch's training accuracy exceeds this (PEBBLE); None disables."""
     normalize_inputs: bool = True
-    """Standardise input features by the labelled steps' mean and std (see the module docs);
-    False feeds raw features, as PEBBLE does."""
+    """Standardise the unbounded input features by the labelled steps' mean and std (see the
+    module docs); False feeds raw features, as PEBBLE does."""
 
     def __post_init__(self) -> None:
         if self.ensemble_size < 1:
@@ -242,9 +245,9 @@ class RewardModel:
         x = x[x[:, -1] == 0]
         if x.shape[0] < 2:
             return
-        mean = x.mean(0)
-        std = x.std(0).clamp_min(_STD_FLOOR)
-        mean[-1], std[-1] = 0.0, 1.0  # the absorbing flag
+        keep = torch.from_numpy(np.append(self.encoder.unbounded, False))  # not the flag
+        mean = torch.where(keep, x.mean(0), 0.0)
+        std = torch.where(keep, x.std(0).clamp_min(_STD_FLOOR), 1.0)
         self.input_mean = mean.numpy().astype(np.float32)
         self.input_std = std.numpy().astype(np.float32)
 

@@ -85,6 +85,15 @@ class FeatureEncoder:
         """Length of one action feature vector."""
         return int(spaces.flatdim(self.action_space))
 
+    @property
+    def unbounded(self) -> np.ndarray:
+        """``(obs_dim + act_dim,)`` bool: features of ``Box`` dimensions without finite bounds.
+
+        Bounded features (finite ``Box`` bounds, one-hot ``Discrete`` encodings) have a scale
+        the space declares; unbounded ones do not, so the reward model standardises them.
+        """
+        return np.concatenate((_unbounded(self.observation_space), _unbounded(self.action_space)))
+
     def encode_obs(self, obs: Any) -> np.ndarray:
         """Encode a batch of observations.
 
@@ -108,6 +117,16 @@ class FeatureEncoder:
     def encode_one_act(self, act: Any) -> np.ndarray:
         """Encode a single action (no batch dimension) -> ``(act_dim,)`` float32."""
         return _encode_one(self.action_space, act)
+
+
+def _unbounded(space: spaces.Space) -> np.ndarray:
+    """Per-feature ``True`` where a ``Box`` dimension lacks a finite low or high bound."""
+    if isinstance(space, spaces.Box):
+        return ~(np.isfinite(space.low) & np.isfinite(space.high)).reshape(-1)
+    if isinstance(space, spaces.Discrete):
+        return np.zeros(int(space.n), bool)
+    subs = space.spaces.values() if isinstance(space, spaces.Dict) else space.spaces
+    return np.concatenate([_unbounded(s) for s in subs])
 
 
 def _encode_one(space: spaces.Space, x: Any) -> np.ndarray:

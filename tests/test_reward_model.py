@@ -127,10 +127,12 @@ def test_normalisation_statistics_and_the_folded_fast_path():
     model.train(pairs)
     x = torch.cat((pairs.x0, pairs.x1)).reshape(-1, 6)
     x = x[x[:, -1] == 0]
-    np.testing.assert_allclose(model.input_mean[:5], x[:, :5].mean(0), rtol=1e-4, atol=1e-6)
-    floored = np.maximum(x[:, :5].std(0).numpy(), 1e-2)  # feature 0's 0.0099 is floored
-    np.testing.assert_allclose(model.input_std[:5], floored, rtol=1e-4)
-    assert model.input_mean[-1] == 0.0 and model.input_std[-1] == 1.0  # the absorbing flag
+    # The unbounded observation features are standardised; feature 0's std 0.0099 is floored.
+    np.testing.assert_allclose(model.input_mean[:3], x[:, :3].mean(0), rtol=1e-4, atol=1e-6)
+    floored = np.maximum(x[:, :3].std(0).numpy(), 1e-2)
+    np.testing.assert_allclose(model.input_std[:3], floored, rtol=1e-4)
+    # The actions in [-1, 1] and the absorbing flag are left as they are.
+    assert (model.input_mean[3:] == 0.0).all() and (model.input_std[3:] == 1.0).all()
     obs, act = scaled_steps(np.random.default_rng(2), (300,))
     # predict() folds the statistics into the first layer; relabel() normalises explicitly.
     np.testing.assert_allclose(model.predict(obs, act), model.relabel(obs, act), atol=1e-4)

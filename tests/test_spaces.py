@@ -50,3 +50,16 @@ def test_batch_shape_mismatch_is_reported():
         enc.encode_obs(np.zeros((4, 2)))
     with pytest.raises(SpaceError, match="values in"):
         FeatureEncoder(gym.spaces.Discrete(2), gym.spaces.Discrete(2)).encode_act(np.array([5]))
+
+
+def test_unbounded_marks_box_dimensions_without_finite_bounds_in_feature_order():
+    obs = gym.spaces.Dict(
+        {
+            "a": gym.spaces.Box(np.array([-np.inf, 0.0]), np.array([1.0, 1.0])),
+            "b": gym.spaces.Discrete(3),
+            "c": gym.spaces.Box(-np.inf, np.inf, (2,)),
+        }
+    )
+    enc = FeatureEncoder(obs, gym.spaces.Box(-1, 1, (1,)))
+    assert enc.unbounded.tolist() == [True, False, False, False, False, True, True, False]
+    assert enc.unbounded.shape == (enc.obs_dim + enc.act_dim,)

@@ -1,4 +1,5 @@
-"""Held-out quality of the learned reward: PMR vs plain Bradley-Terry vs flipped labels.
+"""Held-out quality of the learned reward: PMR vs plain Bradley-Terry vs flipped labels, and
+PMR on raw (not normalised) inputs.
 
 Hopper-v5, 200 scripted labels in 4 disagreement-sampled rounds of 50, segments of 25 steps;
 prints the Pearson correlation of learned and true per-step reward and the preference accuracy
@@ -15,7 +16,7 @@ from pathlib import Path
 
 import gymnasium as gym
 
-from pbrl_gym import PreferenceEnv, ScriptedTeacher
+from pbrl_gym import PreferenceEnv, RewardModelConfig, ScriptedTeacher
 from pbrl_gym.evaluation import collect_rollouts, reward_agreement
 
 
@@ -26,9 +27,10 @@ class FlippedTeacher(ScriptedTeacher):
         return 1.0 - super().label(batch)
 
 
-def run(teacher: ScriptedTeacher, margin: float) -> dict[str, float]:
+def run(teacher: ScriptedTeacher, margin: float, normalize: bool = True) -> dict[str, float]:
+    config = RewardModelConfig(margin=margin, normalize_inputs=normalize)
     env = PreferenceEnv(gym.make("Hopper-v5"), segment_length=25, teacher=teacher,
-                        max_feedback=200, margin=margin, seed=0)  # fmt: skip
+                        max_feedback=200, reward_config=config, seed=0)  # fmt: skip
     collect_rollouts(env, episodes=10, seed=0)
     for _ in range(4):
         collect_rollouts(env, episodes=5, seed=100 + env.num_feedback)
@@ -42,6 +44,7 @@ def main() -> None:
         "pmr (margin 0.05)": run(ScriptedTeacher(seed=0), 0.05),
         "bradley-terry (margin 0)": run(ScriptedTeacher(seed=0), 0.0),
         "flipped labels": run(FlippedTeacher(seed=0), 0.05),
+        "pmr, raw inputs": run(ScriptedTeacher(seed=0), 0.05, normalize=False),
     }
     for name, fig in figures.items():
         print(f"{name:26s} pearson={fig['pearson']:.3f} "

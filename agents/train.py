@@ -83,6 +83,9 @@ class TrainSpec:
     """Unsupervised pre-training steps; None scales with ``steps``."""
     reward_updates: int = 200
     """Epochs per reward-model update."""
+    normalize_reward_inputs: bool = True
+    """Standardise the reward model's unbounded input features by the labelled steps' mean and
+    std (``--no-normalize-reward-inputs``: raw features, as PEBBLE)."""
     sampler: str = "disagreement"
     """Query sampler: ``disagreement`` (PEBBLE's, the default), ``uniform``, ``entropy`` or
     ``mixed`` (half of each round by disagreement, half uniform). STAR on
@@ -322,6 +325,8 @@ def train(spec: TrainSpec, resume: str | None = None) -> dict[str, float]:
             )
         with open(cfg_path, encoding="utf-8") as f:
             saved = json.load(f)
+        # Runs written before the option existed trained on raw reward inputs.
+        saved["spec"].setdefault("normalize_reward_inputs", False)
         spec = replace(
             TrainSpec(**saved["spec"]), out=resume, progress=spec.progress,
             device=spec.device, threads=spec.threads,
@@ -343,6 +348,7 @@ def train(spec: TrainSpec, resume: str | None = None) -> dict[str, float]:
             "segment_length": spec.segment_length,
             "queries_per_feedback": spec.queries_per_feedback,
             "reward_updates": spec.reward_updates,
+            "normalize_inputs": spec.normalize_reward_inputs,
         }  # fmt: skip
     env_spec = {"env_id": spec.env, "preference": preference, "seed": spec.seed}
     env = make_env(**env_spec)

@@ -46,8 +46,10 @@ class PreferenceEnv(gym.Wrapper, gym.utils.RecordConstructorArgs, PreferenceAPI)
             model is then retrained on the restored pairs once).
         seed: Seeds the reward model and the query sampling.
         buffer_capacity: Steps kept for segment queries (oldest dropped).
-        reward_config: Full reward model configuration (overrides ensemble_size, margin and
-            reward_updates).
+        normalize_inputs: Standardise the reward model's unbounded input features (see
+            :class:`~pbrl_gym.RewardModelConfig`); False feeds raw features.
+        reward_config: Full reward model configuration (overrides ensemble_size, margin,
+            reward_updates and normalize_inputs).
 
     Example:
         >>> import gymnasium as gym
@@ -78,6 +80,7 @@ class PreferenceEnv(gym.Wrapper, gym.utils.RecordConstructorArgs, PreferenceAPI)
         store: str | Path | None = None,
         seed: int | None = None,
         buffer_capacity: int = 100_000,
+        normalize_inputs: bool = True,
         reward_config: RewardModelConfig | None = None,
     ) -> None:
         options = dict(
@@ -93,6 +96,7 @@ class PreferenceEnv(gym.Wrapper, gym.utils.RecordConstructorArgs, PreferenceAPI)
             store=store,
             seed=seed,
             buffer_capacity=buffer_capacity,
+            normalize_inputs=normalize_inputs,
             reward_config=reward_config,
         )
         gym.utils.RecordConstructorArgs.__init__(self, **options)

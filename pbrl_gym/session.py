@@ -57,6 +57,7 @@ class PreferenceSession:
         seed: int | None = None,
         buffer_capacity: int = 100_000,
         candidate_factor: int = 10,
+        normalize_inputs: bool = True,
         reward_config: RewardModelConfig | None = None,
     ) -> None:
         check_supported(observation_space, action_space, who)
@@ -89,7 +90,10 @@ class PreferenceSession:
         self.encoder = FeatureEncoder(observation_space, action_space)
         if reward_config is None:
             reward_config = RewardModelConfig(
-                ensemble_size=ensemble_size, margin=margin, epochs=reward_updates
+                ensemble_size=ensemble_size,
+                margin=margin,
+                epochs=reward_updates,
+                normalize_inputs=normalize_inputs,
             )
         self.reward_model = RewardModel(self.encoder, reward_config, seed=seed)
         self.segments = SegmentBuffer(

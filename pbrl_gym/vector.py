@@ -58,6 +58,7 @@ class PreferenceVectorEnv(VectorWrapper, PreferenceAPI):
         store: str | Path | None = None,
         seed: int | None = None,
         buffer_capacity: int = 100_000,
+        normalize_inputs: bool = True,
         reward_config: RewardModelConfig | None = None,
     ) -> None:
         if not isinstance(env, VectorEnv):
@@ -89,6 +90,7 @@ class PreferenceVectorEnv(VectorWrapper, PreferenceAPI):
             store=store,
             seed=seed,
             buffer_capacity=buffer_capacity,
+            normalize_inputs=normalize_inputs,
             reward_config=reward_config,
         )
         self._obs_feat: np.ndarray | None = None

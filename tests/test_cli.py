@@ -178,6 +178,36 @@ def test_query_sampler_defaults_to_disagreement_and_can_be_chosen(tmp_path, caps
     assert "best" in err and "disagreement" in err
 
 
+def test_reward_input_normalisation_flag_reaches_the_model_and_old_checkpoints_stay_raw(tmp_path):
+    import agents
+
+    def model(*flags):
+        out = tmp_path / f"run{len(flags)}"
+        rc = main(["train", "--env", "Pendulum-v1", "--steps", "60", "--out", str(out), *TINY,
+                   *flags])  # fmt: skip
+        assert rc == 0
+        return out, agents.load(out / "checkpoint.pt").pref_env.reward_model
+
+    out, default = model()
+    assert default.config.normalize_inputs
+    _, raw = model("--no-normalize-reward-inputs")
+    assert not raw.config.normalize_inputs
+    # A checkpoint written before the option existed records no such key: raw inputs.
+    ckpt = torch.load(out / "checkpoint.pt", weights_only=False)
+    del ckpt["env_spec"]["preference"]["normalize_inputs"]
+    torch.save(ckpt, tmp_path / "old.pt")
+    assert not agents.load(tmp_path / "old.pt").pref_env.reward_model.config.normalize_inputs
+    # Resuming such a run keeps raw inputs too.
+    torch.save(ckpt, out / "checkpoint.pt")
+    saved = json.loads((out / "config.json").read_text())
+    del saved["spec"]["normalize_reward_inputs"]
+    (out / "config.json").write_text(json.dumps(saved))
+    assert main(["train", "--resume", str(out), "--steps", "80", "--no-progress"]) == 0
+    resumed = json.loads((out / "config.json").read_text())
+    assert resumed["env_spec"]["preference"]["normalize_inputs"] is False
+    assert not agents.load(out / "checkpoint.pt").pref_env.reward_model.config.normalize_inputs
+
+
 def test_demo_still_available(capsys):
     with pytest.raises(SystemExit) as exc:
         main(["demo", "--help"])

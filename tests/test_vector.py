@@ -90,3 +90,12 @@ def test_vector_automatic_feedback_counts_env_steps():
 def test_vector_env_type_is_checked():
     with pytest.raises(ConfigError, match="wraps a gymnasium.vector.VectorEnv"):
         PreferenceVectorEnv(gym.make("Pendulum-v1"))
+
+
+def test_reward_input_normalisation_option_reaches_the_vector_session():
+    venv = PreferenceVectorEnv(gym.make_vec("Pendulum-v1", num_envs=2), normalize_inputs=False)
+    assert not venv.session.reward_model.config.normalize_inputs
+    venv.close()
+    venv = PreferenceVectorEnv(gym.make_vec("Pendulum-v1", num_envs=2))
+    assert venv.session.reward_model.config.normalize_inputs
+    venv.close()

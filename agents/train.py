@@ -88,9 +88,9 @@ class TrainSpec:
     std (``--no-normalize-reward-inputs``: raw features, as PEBBLE)."""
     sampler: str = "disagreement"
     """Query sampler: ``disagreement`` (PEBBLE's, the default), ``uniform``, ``entropy`` or
-    ``mixed`` (half of each round by disagreement, half uniform). STAR on
-    TD3 needs ``uniform`` where its actor can settle on states the early reward over-rates (on
-    dm_control cheetah-run; see ``benchmarks/README.md``)."""
+    ``mixed`` (half of each round by disagreement, half uniform). With raw reward inputs STAR on
+    TD3 needed ``uniform`` on dm_control cheetah-run, where its actor settled on states the early
+    reward over-rated; with normalised inputs it does not (see ``benchmarks/README.md``)."""
     margin: float | None = None
     """PMR margin override (default: the algo's, 0.05 for STAR, 0 for PEBBLE)."""
     eta: float | None = None

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import json
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -26,7 +27,7 @@ import torch
 
 import agents
 from agents.common.envs import make_base_env
-from pbrl_gym.evaluation import Rollouts, reward_agreement
+from pbrl_gym.evaluation import Rollouts, collect_rollouts, reward_agreement
 from pbrl_gym.reward_model import PairTensors, RewardModel, RewardModelConfig, step_features
 
 SEGMENT, EPISODE = 50, 1000
@@ -38,24 +39,18 @@ def rank_correlation(x: np.ndarray, y: np.ndarray) -> float:
 
 
 def held_out(runs: Path, policies: list[str], env_id: str) -> Rollouts:
-    obs_l, act_l, rew_l, ep_l = [], [], [], []
-    for i, name in enumerate(policies):
+    """One deterministic episode of each policy, episode ``i`` from ``policies[i]``."""
+    parts = []
+    for name in policies:
         agent = agents.load(runs / name / "checkpoint.pt")
         env = make_base_env(env_id)
-        obs, _ = env.reset(seed=1000)
-        done = False
-        while not done:
-            act = agent.predict(obs, deterministic=True)
-            nxt, reward, terminated, truncated, _ = env.step(act)
-            obs_l.append(obs)
-            act_l.append(act)
-            rew_l.append(reward)
-            ep_l.append(i)
-            obs, done = nxt, terminated or truncated
+        policy = partial(agent.predict, deterministic=True)
+        parts.append(collect_rollouts(env, episodes=1, seed=1000, policy=policy))
         env.close()
     return Rollouts(
-        np.asarray(obs_l, np.float32), np.asarray(act_l, np.float32),
-        np.asarray(rew_l, np.float64), np.asarray(ep_l),
+        np.concatenate([r.obs for r in parts]), np.concatenate([r.act for r in parts]),
+        np.concatenate([r.true_rewards for r in parts]),
+        np.concatenate([np.full(len(r.episode), i) for i, r in enumerate(parts)]),
     )  # fmt: skip
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -66,19 +67,28 @@ class LinearBehaviour:
 
 
 def collect_rollouts(
-    env: gym.Env, episodes: int, seed: int, max_steps: int | None = None
+    env: gym.Env,
+    episodes: int,
+    seed: int,
+    max_steps: int | None = None,
+    policy: Callable[[Any], Any] | None = None,
 ) -> Rollouts:
-    """Run ``episodes`` episodes of :class:`LinearBehaviour` and keep every transition."""
+    """Run ``episodes`` episodes and keep every transition.
+
+    Actions come from ``policy(obs)`` when given (e.g. a trained agent's ``predict``), else from
+    :class:`LinearBehaviour`, with a new random linear policy each episode.
+    """
     rng = np.random.default_rng(seed)
     env.action_space.seed(seed)
-    behaviour = LinearBehaviour(env, rng)
+    behaviour = LinearBehaviour(env, rng) if policy is None else None
     obs_l, act_l, rew_l, ep_l = [], [], [], []
     for ep in range(episodes):
-        behaviour.new_episode()
+        if behaviour is not None:
+            behaviour.new_episode()
         obs, _ = env.reset(seed=seed + ep)
         done, t = False, 0
         while not done and (max_steps is None or t < max_steps):
-            act = behaviour(obs)
+            act = behaviour(obs) if behaviour is not None else policy(obs)
             nxt, reward, terminated, truncated, info = env.step(act)
             obs_l.append(obs)
             act_l.append(act)

@@ -24,7 +24,14 @@ Three pieces, each a pure function:
     ``grad_phi KL = -grad_phi E_{eps~N(0, I)} Q_xi(s, clip(pi_phi(s) + sigma eps))``: the loss
     term is ``-eta * mean Q_xi(s, clip(pi_phi(s) + sigma eps))``, estimated with
     ``kl_samples`` reparameterised noise draws per state.
-  - SAC (:func:`sac_policy_regularizer`): ``eta * E_{a~pi}[log pi(a|s) - Q_xi(s, a)]``.
+  - SAC (:func:`sac_policy_regularizer`): the KL's entropy part ``eta * E log pi`` only shifts
+    SAC's own temperature (the actor loss already holds ``alpha * E log pi``), and SAC tunes
+    that temperature to keep the policy's entropy at a target. Added on top, it holds the
+    entropy above the target: with ``eta = 0.1`` the tuned ``alpha`` fell to 0 and the entropy
+    stayed at -3.2 against the target -6 on cheetah-run (``benchmarks/README.md``). So by
+    default (``sac_entropy="absorbed"``) the entropy part is left to the tuned temperature and
+    the term is ``-eta * E_{a~pi} Q_xi(s, a)``: Eq. (10) with SAC's temperature ``alpha - eta``
+    in place of ``alpha``. ``sac_entropy="added"`` keeps ``eta * E[log pi(a|s) - Q_xi(s, a)]``.
 
 Example:
     >>> import torch
@@ -86,6 +93,10 @@ class STARConfig:
     """Noise draws per state for the TD3 KL expectation."""
     update_every: int = 2
     """Environment steps per conservative-critic step (TD3's policy delay)."""
+    sac_entropy: Literal["absorbed", "added"] = "absorbed"
+    """SAC backbone only: ``"absorbed"`` leaves the KL's entropy part ``eta * E log pi`` to SAC's
+    tuned temperature (the regulariser is ``-eta * E Q_xi(s, a)``); ``"added"`` adds it on top,
+    which keeps the policy's entropy above SAC's target (see the module docstring)."""
 
     def __post_init__(self) -> None:
         if self.beta <= 0:
@@ -95,6 +106,10 @@ class STARConfig:
         if self.estimator not in ("gumbel", "sarsa"):
             raise ConfigError(
                 f"STARConfig.estimator={self.estimator!r}: expected 'gumbel' or 'sarsa'."
+            )
+        if self.sac_entropy not in ("absorbed", "added"):
+            raise ConfigError(
+                f"STARConfig.sac_entropy={self.sac_entropy!r}: expected 'absorbed' or 'added'."
             )
         for name in ("batch_size", "kl_samples", "update_every"):
             if getattr(self, name) < 1:
@@ -218,17 +233,24 @@ def sac_policy_regularizer(
     nets: ConservativeNets,
     cfg: STARConfig,
 ) -> tuple[torch.Tensor, dict[str, float]]:
-    """``eta * E[log pi(a|s) - Q_xi(s, a)]`` with reparameterised ``a ~ pi(s)``.
+    """``-eta * E Q_xi(s, a)`` (``sac_entropy="absorbed"``) or ``eta * E[log pi(a|s) - Q_xi(s, a)]``
+    (``"added"``), with reparameterised ``a ~ pi(s)``.
 
     Args:
         obs: ``(B, obs_dim)``.
         action: ``(B, act_dim)`` sampled with gradient.
         log_prob: ``(B,)`` its log-density.
         nets: Conservative networks.
-        cfg: ``eta``.
+        cfg: ``eta`` and ``sac_entropy``.
+
+    Returns:
+        The loss term and info with ``kl_surrogate``, ``E[log pi - Q_xi]`` (the KL without
+        ``log Z``) either way.
     """
-    kl = log_prob - nets.q(obs, action)
-    loss = cfg.eta * kl.mean()
+    q = nets.q(obs, action)
+    kl = log_prob - q
+    per = kl if cfg.sac_entropy == "added" else -q
+    loss = cfg.eta * per.mean()
     return loss, {"kl_surrogate": kl.mean().item(), "reg_loss": loss.item()}
 
 

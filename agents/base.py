@@ -451,13 +451,9 @@ class OffPolicyAgent:
             from agents.common.envs import env_from_checkpoint
 
             env = env_from_checkpoint(checkpoint, cls.__name__)
-        config = dict(checkpoint["config"])
-        if isinstance(config.get("star"), dict) and "sac_entropy" not in config["star"]:
-            # Written before STARConfig.sac_entropy: those runs added the KL's entropy term.
-            config["star"] = {**config["star"], "sac_entropy": "added"}
         agent = cls(
             env,
-            AgentConfig.from_dict(config),
+            AgentConfig.from_dict(checkpoint["config"]),
             seed=int(checkpoint["seed"]),
             device=device or "cpu",
             env_spec=checkpoint.get("env_spec"),

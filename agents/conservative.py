@@ -24,14 +24,13 @@ Three pieces, each a pure function:
     ``grad_phi KL = -grad_phi E_{eps~N(0, I)} Q_xi(s, clip(pi_phi(s) + sigma eps))``: the loss
     term is ``-eta * mean Q_xi(s, clip(pi_phi(s) + sigma eps))``, estimated with
     ``kl_samples`` reparameterised noise draws per state.
-  - SAC (:func:`sac_policy_regularizer`): the KL's entropy part ``eta * E log pi`` only shifts
-    SAC's own temperature (the actor loss already holds ``alpha * E log pi``), and SAC tunes
-    that temperature to keep the policy's entropy at a target. Added on top, it holds the
-    entropy above the target: with ``eta = 0.1`` the tuned ``alpha`` fell to 0 and the entropy
-    stayed at -3.2 against the target -6 on cheetah-run (``benchmarks/README.md``). So by
-    default (``sac_entropy="absorbed"``) the entropy part is left to the tuned temperature and
-    the term is ``-eta * E_{a~pi} Q_xi(s, a)``: Eq. (10) with SAC's temperature ``alpha - eta``
-    in place of ``alpha``. ``sac_entropy="added"`` keeps ``eta * E[log pi(a|s) - Q_xi(s, a)]``.
+  - SAC (:func:`sac_policy_regularizer`): ``eta * E_{a~pi}[log pi(a|s) - Q_xi(s, a)]`` (the
+    default, ``sac_entropy="added"``). Its entropy part ``eta * E log pi`` adds to SAC's own
+    ``alpha * E log pi``, so it holds the policy's entropy above SAC's target: with
+    ``eta = 0.1`` the tuned ``alpha`` falls to 0 on cheetah-run (entropy -3.2 against the
+    target -6). ``sac_entropy="absorbed"`` leaves the entropy to the tuned temperature (the term
+    is ``-eta * E Q_xi(s, a)``: Eq. (10) with SAC's temperature ``alpha - eta``); it keeps the
+    entropy at the target but scored lower there (``benchmarks/README.md``), so it is an option.
 
 Example:
     >>> import torch
@@ -93,10 +92,11 @@ class STARConfig:
     """Noise draws per state for the TD3 KL expectation."""
     update_every: int = 2
     """Environment steps per conservative-critic step (TD3's policy delay)."""
-    sac_entropy: Literal["absorbed", "added"] = "absorbed"
-    """SAC backbone only: ``"absorbed"`` leaves the KL's entropy part ``eta * E log pi`` to SAC's
-    tuned temperature (the regulariser is ``-eta * E Q_xi(s, a)``); ``"added"`` adds it on top,
-    which keeps the policy's entropy above SAC's target (see the module docstring)."""
+    sac_entropy: Literal["added", "absorbed"] = "added"
+    """SAC backbone only: ``"added"`` keeps the KL's entropy part ``eta * E log pi`` on top of
+    SAC's own (Eq. (10) as written; it holds the entropy above SAC's target); ``"absorbed"``
+    leaves it to SAC's tuned temperature (the regulariser is ``-eta * E Q_xi(s, a)``). See the
+    module docstring."""
 
     def __post_init__(self) -> None:
         if self.beta <= 0:
@@ -233,8 +233,8 @@ def sac_policy_regularizer(
     nets: ConservativeNets,
     cfg: STARConfig,
 ) -> tuple[torch.Tensor, dict[str, float]]:
-    """``-eta * E Q_xi(s, a)`` (``sac_entropy="absorbed"``) or ``eta * E[log pi(a|s) - Q_xi(s, a)]``
-    (``"added"``), with reparameterised ``a ~ pi(s)``.
+    """``eta * E[log pi(a|s) - Q_xi(s, a)]`` (``sac_entropy="added"``) or ``-eta * E Q_xi(s, a)``
+    (``"absorbed"``), with reparameterised ``a ~ pi(s)``.
 
     Args:
         obs: ``(B, obs_dim)``.

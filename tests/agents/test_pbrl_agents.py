@@ -93,18 +93,6 @@ def test_load_without_env_uses_env_spec(tmp_path):
         agents.load(tmp_path / "b.pt")
 
 
-def test_checkpoints_from_before_sac_entropy_keep_the_added_entropy_term(tmp_path):
-    cfg = STAR.sac_config().scaled((32,), 32, seed_steps=50, pretrain_steps=50, feedback_every=100)
-    agent = STAR(_env(), cfg, seed=0)
-    assert agent.cfg.star.sac_entropy == "absorbed"
-    agent.save(tmp_path / "new.pt")
-    assert agents.load(tmp_path / "new.pt", env=_env()).cfg.star.sac_entropy == "absorbed"
-    ckpt = torch.load(tmp_path / "new.pt", weights_only=False)
-    del ckpt["config"]["star"]["sac_entropy"]
-    torch.save(ckpt, tmp_path / "old.pt")
-    assert agents.load(tmp_path / "old.pt", env=_env()).cfg.star.sac_entropy == "added"
-
-
 def test_same_seed_same_result():
     a = SACTrue(gym.make("Pendulum-v1"), _cfg(SACTrue, pretrain_steps=0), seed=1).learn(120)
     b = SACTrue(gym.make("Pendulum-v1"), _cfg(SACTrue, pretrain_steps=0), seed=1).learn(120)

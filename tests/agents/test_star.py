@@ -142,22 +142,23 @@ def test_sac_regularizer_is_kl_up_to_log_z():
     assert (action.grad < 0).all()  # pushes the sample towards higher Q_xi
 
 
-def test_sac_regularizer_leaves_entropy_to_the_tuned_temperature_by_default():
+def test_sac_regularizer_entropy_part_added_or_left_to_the_temperature():
     nets = ConservativeNets(q=lambda o, a: a[:, 0] * 2.0, q_target=None, v=None)  # type: ignore[arg-type]
     action = torch.tensor([[0.5], [1.0]], requires_grad=True)
     log_prob = torch.tensor([-1.0, -2.0], requires_grad=True)
-    loss, info = sac_policy_regularizer(torch.zeros(2, 1), action, log_prob, nets, STARConfig())
-    assert loss.item() == pytest.approx(-0.1 * (1.0 + 2.0) / 2)  # -eta * mean Q_xi
-    assert info["kl_surrogate"] == pytest.approx(((-1 - 1) + (-2 - 2)) / 2)
-    loss.backward()
-    assert log_prob.grad is None or (log_prob.grad == 0).all()  # no push on the entropy
-
-    log_prob.grad = None
-    added = STARConfig(sac_entropy="added")
-    loss, _ = sac_policy_regularizer(torch.zeros(2, 1), action, log_prob, nets, added)
+    assert STARConfig().sac_entropy == "added"
+    loss, _ = sac_policy_regularizer(torch.zeros(2, 1), action, log_prob, nets, STARConfig())
     assert loss.item() == pytest.approx(0.1 * ((-1 - 1) + (-2 - 2)) / 2)  # eta * mean(log pi - Q)
     loss.backward()
     assert log_prob.grad.tolist() == pytest.approx([0.05, 0.05])  # lowers log pi: more entropy
+
+    log_prob.grad = None
+    absorbed = STARConfig(sac_entropy="absorbed")
+    loss, info = sac_policy_regularizer(torch.zeros(2, 1), action, log_prob, nets, absorbed)
+    assert loss.item() == pytest.approx(-0.1 * (1.0 + 2.0) / 2)  # -eta * mean Q_xi
+    assert info["kl_surrogate"] == pytest.approx(((-1 - 1) + (-2 - 2)) / 2)
+    loss.backward()
+    assert log_prob.grad is None  # no push on the entropy
     with pytest.raises(ConfigError, match="sac_entropy='both'"):
         STARConfig(sac_entropy="both")  # type: ignore[arg-type]
 

@@ -27,7 +27,7 @@ Three pieces, each a pure function:
   - SAC (:func:`sac_policy_regularizer`): ``eta * E_{a~pi}[log pi(a|s) - Q_xi(s, a)]`` (the
     default, ``sac_entropy="added"``). Its entropy part ``eta * E log pi`` adds to SAC's own
     ``alpha * E log pi``, so it holds the policy's entropy above SAC's target: with
-    ``eta = 0.1`` the tuned ``alpha`` falls to 0 on cheetah-run (entropy -3.2 against the
+    ``eta = 0.1`` the tuned ``alpha`` falls to 0 on cheetah-run (entropy about -3.4 against the
     target -6). ``sac_entropy="absorbed"`` leaves the entropy to the tuned temperature (the term
     is ``-eta * E Q_xi(s, a)``: Eq. (10) with SAC's temperature ``alpha - eta``); it keeps the
     entropy at the target but scored lower there (``benchmarks/README.md``), so it is an option.

@@ -81,6 +81,7 @@ def collect_rollouts(
     rng = np.random.default_rng(seed)
     env.action_space.seed(seed)
     behaviour = LinearBehaviour(env, rng) if policy is None else None
+    act_of = policy if policy is not None else behaviour
     obs_l, act_l, rew_l, ep_l = [], [], [], []
     for ep in range(episodes):
         if behaviour is not None:
@@ -88,7 +89,7 @@ def collect_rollouts(
         obs, _ = env.reset(seed=seed + ep)
         done, t = False, 0
         while not done and (max_steps is None or t < max_steps):
-            act = behaviour(obs) if behaviour is not None else policy(obs)
+            act = act_of(obs)
             nxt, reward, terminated, truncated, info = env.step(act)
             obs_l.append(obs)
             act_l.append(act)

@@ -46,13 +46,19 @@ class DQNConfig:
     double_q: bool = False
     """Double DQN target: the online network picks the next action, the target network values
     it (van Hasselt et al., 2016; less over-estimation from the max over noisy estimates)."""
+    n_step: int = 1
+    """Steps of the TD target: ``y = sum_{j<n} gamma^j r_{t+j} + gamma^n max_a Q(s_{t+n}, a)``,
+    cut at episode ends (1: the one-step target of the paper; Rainbow uses 3). Pre-training's
+    state-entropy reward always uses one step."""
     network: str = "mlp"
     """``"mlp"`` on the flattened observation, or ``"cnn"`` for ``(H, W, C)`` Box observations
     such as Sokoban's image (about 10x slower per update on a CPU)."""
 
     def __post_init__(self) -> None:
         TDConfig(self.gamma, double_q=self.double_q)
-        for name in ("batch_size", "target_update_every", "eps_decay_steps", "train_every"):
+        for name in (
+            "batch_size", "target_update_every", "eps_decay_steps", "train_every", "n_step"
+        ):
             if getattr(self, name) < 1:
                 raise ConfigError(f"DQNConfig.{name}={getattr(self, name)}: expected >= 1.")
         if not (0.0 <= self.eps_end <= self.eps_start <= 1.0):

@@ -4,6 +4,8 @@ Every loss is a pure function ``f(batch, nets, cfg) -> (loss, info)``. A batch h
 
 * ``obs (B, D)``, ``next_obs (B, D)``: encoded observations (one-hot for Discrete spaces),
 * ``act (B,)`` int64, ``reward (B,)``, ``terminated (B,)`` float 0/1,
+* optionally ``discount (B,)``: the factor of the bootstrapped value, ``gamma^k`` for a k-step
+  return in ``reward`` (absent: ``cfg.gamma``, one step),
 * for STAR also ``qhat (B, A)`` (the graph's conservative Q-hat of ``s``) and ``mask (B, A)``
   bool (the in-sample action set dA(s) of ``s``).
 
@@ -196,7 +198,8 @@ def td_loss(
 
     ``y = r + gamma * (1 - terminated) * max_a' Q_target(s', a')``, or with ``cfg.double_q``
     ``y = r + gamma * (1 - terminated) * Q_target(s', argmax_a' Q_theta(s', a'))``; terminal
-    transitions do not bootstrap, truncated ones do.
+    transitions do not bootstrap, truncated ones do. A batch with ``discount`` uses it in place
+    of ``gamma`` (multi-step returns: ``r`` the k-step return, ``s'`` the state k steps on).
 
     Returns:
         Scalar loss and ``{"td_loss", "q_mean"}``.
@@ -215,7 +218,8 @@ def _td_from(
             next_v = next_q.gather(1, chosen).squeeze(1)
         else:
             next_v = next_q.max(dim=1).values
-        y = batch["reward"] + cfg.gamma * (1.0 - batch["terminated"]) * next_v
+        discount = batch.get("discount", cfg.gamma)
+        y = batch["reward"] + discount * (1.0 - batch["terminated"]) * next_v
     loss = ((q - y) ** 2).mean()
     return loss, {"td_loss": float(loss.detach()), "q_mean": float(q.detach().mean())}
 

@@ -291,7 +291,10 @@ class DiscreteAgent:
             next_obs, r, terminated, truncated, info = env.step(a + self._act_start)
             true_r = float(info.get("true_reward", r))
             stored = float(r) if cfg.learned_reward else true_r
-            self.memory.add(self._obs, a, stored, next_obs, terminated=bool(terminated))
+            self.memory.add(
+                self._obs, a, stored, next_obs, terminated=bool(terminated),
+                truncated=bool(truncated),
+            )  # fmt: skip
             self._ep["return_learned"] += float(r)
             self._ep["return_true"] += true_r
             self._ep["length"] += 1
@@ -372,8 +375,8 @@ class DiscreteAgent:
         self.timing["relabel_s"] += out["graph/relabel_s"]
         return out
 
-    def _batch(self) -> dict[str, torch.Tensor]:
-        b = self.memory.sample(self.cfg.dqn.batch_size, self.rng)
+    def _batch(self, n_step: int) -> dict[str, torch.Tensor]:
+        b = self.memory.sample(self.cfg.dqn.batch_size, self.rng, n_step)
         dev = self.device
         out = {
             "obs": self._encode(b["obs"]),
@@ -381,14 +384,16 @@ class DiscreteAgent:
             "act": torch.from_numpy(b["act"]).to(dev),
             "reward": torch.from_numpy(b["reward"]).to(dev),
             "terminated": torch.from_numpy(b["terminated"].astype(np.float32)).to(dev),
+            "discount": torch.from_numpy(b["discount"]).to(dev),
             "qhat": torch.from_numpy(b["qhat"]).to(dev),
             "mask": torch.from_numpy(b["mask"]).to(dev),
         }
         return out
 
     def _update(self) -> None:
-        batch = self._batch()
-        if self.cfg.learned_reward and not self.reward_learning_started:
+        pretraining = self.cfg.learned_reward and not self.reward_learning_started
+        batch = self._batch(1 if pretraining else self.cfg.dqn.n_step)
+        if pretraining:
             if self.cfg.pretrain_steps > 0:
                 n = len(self.memory)
                 idx = self.rng.integers(0, n, size=min(n, self.cfg.entropy_particles))

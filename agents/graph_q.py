@@ -106,6 +106,7 @@ class TransitionGraph:
         self.act = np.zeros(cap, np.int64)
         self.dst = np.zeros(cap, np.int64)
         self.terminated = np.zeros(cap, bool)
+        self.episode_end = np.zeros(cap, bool)  # terminated or truncated: no successor
         self.transition_reward = np.zeros(cap, np.float32)
         self.pos = 0
         self.size = 0
@@ -203,7 +204,16 @@ class TransitionGraph:
         """Number of distinct ``(s, a, s', terminated)`` edges."""
         return sum(len(succ) for edges in self._edges for succ in edges.values())
 
-    def add(self, obs: Any, action: int, reward: float, next_obs: Any, *, terminated: bool) -> int:
+    def add(
+        self,
+        obs: Any,
+        action: int,
+        reward: float,
+        next_obs: Any,
+        *,
+        terminated: bool,
+        truncated: bool = False,
+    ) -> int:
         """Insert a transition ``s -a-> s'`` with reward r-hat(s, a).
 
         The reward overwrites r-hat(s, a) (the newest label of the pair wins). A new edge gets
@@ -216,6 +226,8 @@ class TransitionGraph:
             next_obs: Raw observation ``s'``.
             terminated: Whether ``s'`` is terminal (no bootstrapping); pass ``False`` for a
                 truncated step.
+            truncated: Whether the episode was cut off after this step (it bootstraps, but
+                multi-step returns of :meth:`sample` stop here).
 
         Returns:
             The ring index the transition was written to.
@@ -248,6 +260,7 @@ class TransitionGraph:
         self.reward[s, a] = reward
         self.transition_reward[i] = reward
         self.src[i], self.act[i], self.dst[i], self.terminated[i] = s, a, d, term
+        self.episode_end[i] = term or bool(truncated)
         self.pos = (i + 1) % self.cfg.capacity
         self.size = min(self.size + 1, self.cfg.capacity)
         return i
@@ -333,25 +346,54 @@ class TransitionGraph:
             return None
         return self.q[vid].copy(), self.mask[vid].copy()
 
-    def sample(self, batch_size: int, rng: np.random.Generator) -> dict[str, np.ndarray]:
+    def sample(
+        self, batch_size: int, rng: np.random.Generator, n_step: int = 1
+    ) -> dict[str, np.ndarray]:
         """A uniform batch of stored transitions with the Q-hat and dA of their source.
 
+        With ``n_step > 1`` each sampled transition ``s_t -a_t->`` is extended along its
+        episode to ``k = min(n_step, steps left in the stored episode)`` steps:
+        ``reward = sum_{j<k} gamma^j r_{t+j}``, ``next_obs = s_{t+k}``, ``discount = gamma^k``,
+        ``terminated`` that of step ``t+k-1``. The extension stops at a terminal or truncated
+        step and at the newest stored transition (an unfinished episode).
+
+        Args:
+            batch_size: Transitions to draw (with replacement).
+            rng: Source of the indices.
+            n_step: Steps of the returned return (1: one-step transitions).
+
         Returns:
-            ``obs (B, *obs_shape)``, ``act (B,)`` int64, ``reward (B,)`` float32 (the reward
-            stored with the transition, i.e. r-hat(s, a) after a relabel),
-            ``next_obs (B, *obs_shape)``, ``terminated (B,)`` bool, ``qhat (B, A)`` float32,
-            ``mask (B, A)`` bool (dA(s)).
+            ``obs (B, *obs_shape)``, ``act (B,)`` int64, ``reward (B,)`` float32 (the stored
+            rewards, i.e. r-hat(s, a) after a relabel), ``next_obs (B, *obs_shape)``,
+            ``terminated (B,)`` bool, ``discount (B,)`` float32 (gamma^k), ``qhat (B, A)``
+            float32, ``mask (B, A)`` bool (dA(s)).
         """
         if self.size == 0:
             raise ConfigError("TransitionGraph.sample: the memory is empty; add transitions first.")
+        if int(n_step) < 1:
+            raise ConfigError(f"TransitionGraph.sample: expected n_step >= 1, got {n_step}.")
         idx = rng.integers(0, self.size, size=batch_size)
-        s, a, d = self.src[idx], self.act[idx], self.dst[idx]
+        s, a = self.src[idx], self.act[idx]
+        gamma, cap = self.cfg.gamma, self.cfg.capacity
+        reward = self.transition_reward[idx].astype(np.float64)
+        last = idx.copy()
+        discount = np.full(batch_size, gamma)
+        newest = (self.pos - 1) % cap
+        going = np.ones(batch_size, bool)
+        for _ in range(int(n_step) - 1):
+            going &= ~self.episode_end[last] & (last != newest)
+            if not going.any():
+                break
+            last = np.where(going, (last + 1) % cap, last)
+            reward += np.where(going, discount * self.transition_reward[last], 0.0)
+            discount = np.where(going, discount * gamma, discount)
         return {
             "obs": self.obs[s],
             "act": a,
-            "reward": self.transition_reward[idx],
-            "next_obs": self.obs[d],
-            "terminated": self.terminated[idx],
+            "reward": reward.astype(np.float32),
+            "next_obs": self.obs[self.dst[last]],
+            "terminated": self.terminated[last],
+            "discount": discount.astype(np.float32),
             "qhat": self.q[s].astype(np.float32),
             "mask": self.mask[s],
         }
@@ -403,6 +445,7 @@ class TransitionGraph:
             "act": self.act[: self.size].copy(),
             "dst": self.dst[: self.size].copy(),
             "terminated": self.terminated[: self.size].copy(),
+            "episode_end": self.episode_end[: self.size].copy(),
             "transition_reward": self.transition_reward[: self.size].copy(),
             "pos": self.pos,
             "size": self.size,
@@ -423,6 +466,7 @@ class TransitionGraph:
         self.obs[:n], self.q[:n], self.reward[:n] = d["obs"], d["q"], d["reward"]
         self.src[:size], self.act[:size] = d["src"], d["act"]
         self.dst[:size], self.terminated[:size] = d["dst"], d["terminated"]
+        self.episode_end[:size] = d.get("episode_end", _chain_breaks(d))
         self.transition_reward[:size] = d["transition_reward"]
         self.pos, self.size, self._cursor, self._swept = int(d["pos"]), size, -1, 0
         self._refs = [0] * n
@@ -447,3 +491,14 @@ class TransitionGraph:
                 self._vmax[vid] = max((float(self.q[vid, a]) for a in acts), default=0.0)
             else:
                 self._free.append(vid)
+
+
+def _chain_breaks(d: dict[str, Any]) -> np.ndarray:
+    """Episode ends of a checkpoint written before they were stored: a transition ends its
+    episode when it is terminal or when the next one in the ring does not start where it ends."""
+    src, dst, pos = d["src"], d["dst"], int(d["pos"]) % max(len(d["src"]), 1)
+    ends = np.asarray(d["terminated"], bool).copy()
+    if len(src):
+        ends |= dst != np.roll(src, -1)
+        ends[(pos - 1) % len(src)] = True
+    return ends

@@ -180,6 +180,7 @@ def _dqn_config(args: argparse.Namespace) -> DQNConfig:
     return DQNConfig(
         hidden_sizes=tuple(args.hidden), batch_size=args.batch_size, gamma=args.gamma,
         double_q=args.double_q, eps_decay_steps=max(1, args.steps // 2), network=args.network,
+        n_step=args.n_step,
     )  # fmt: skip
 
 
@@ -216,6 +217,7 @@ def _run(algo: str, env_id: str, labels: int, seed: int, args: argparse.Namespac
     return {
         "algo": algo, "env": env_id, "labels": labels if algo != "dqn-true" else None,
         "gamma": args.gamma, "double_q": args.double_q, "obs": args.obs, "network": args.network,
+        "n_step": args.n_step,
         "seed": seed, "eval_return": ret, "eval_solve_rate": solve,
         "train_return_last20": float(np.mean([e[1] for e in tail])) if tail else float("nan"),
         "train_solve_last20": float(np.mean([e[2] for e in tail])) if tail else float("nan"),
@@ -227,15 +229,15 @@ def _run(algo: str, env_id: str, labels: int, seed: int, args: argparse.Namespac
 def _learn_table(runs: list[dict]) -> list[str]:
     table = [
         "| env | algo | labels | seeds | eval return | eval solve rate | train return (last 20%) |"
-        " train solve (last 20%) | wall s | graph share | gamma | double Q | obs / net |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        " train solve (last 20%) | wall s | graph share | gamma | double Q | n-step | obs / net |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     groups: dict[tuple, list[dict]] = {}
     for r in runs:
         key = (r["env"], r["algo"], r["labels"], r.get("gamma"), r.get("double_q"))
-        key += (r.get("obs") or "rgb", r.get("network") or "mlp")
+        key += (r.get("n_step") or 1, r.get("obs") or "rgb", r.get("network") or "mlp")
         groups.setdefault(key, []).append(r)
-    for (env_id, algo, labels, gamma, double_q, obs, net), rs in groups.items():
+    for (env_id, algo, labels, gamma, double_q, n_step, obs, net), rs in groups.items():
 
         def ms(key: str, rs: list[dict] = rs) -> str:
             v = np.array([r[key] for r in rs], float)
@@ -247,7 +249,8 @@ def _learn_table(runs: list[dict]) -> list[str]:
             f"{len(rs)} | {ms('eval_return')} | {ms('eval_solve_rate')} | "
             f"{ms('train_return_last20')} | {ms('train_solve_last20')} | {ms('wall_s')} | "
             f"{100 * share:.2f}% | {gamma if gamma is not None else '-'} | "
-            f"{'-' if double_q is None else ('yes' if double_q else 'no')} | {obs} / {net} |"
+            f"{'-' if double_q is None else ('yes' if double_q else 'no')} | {n_step} | "
+            f"{obs} / {net} |"
         )
     return table
 
@@ -282,7 +285,7 @@ def bench_report(args: argparse.Namespace) -> None:
         if not path.exists():
             raise SystemExit(f"--merge {tag}: expected {path}, written by --part learn --tag {tag}")
         saved = json.loads(path.read_text())
-        defaults = {k: saved["args"].get(k) for k in ("gamma", "double_q", "obs", "network")}
+        defaults = {k: saved["args"].get(k) for k in ("gamma", "double_q", "n_step", "obs", "network")}
         runs += [{**defaults, **r} for r in saved["runs"]]
     payload = {"machine": _machine(), "merged": args.merge, "runs": runs}
     _write(args.tag, payload, _learn_table(runs))
@@ -492,6 +495,7 @@ def main() -> None:
     p.add_argument("--eval-episodes", type=int, default=30)
     p.add_argument("--gamma", type=float, default=0.99, help="discount (Table 8a: 0.99)")
     p.add_argument("--double-q", action="store_true", help="Double DQN targets")
+    p.add_argument("--n-step", type=int, default=1, help="steps of the DQN's TD target")
     p.add_argument("--obs", choices=["rgb", "one_hot"], default="rgb", help="Sokoban observation")
     p.add_argument("--network", choices=["mlp", "cnn"], default="mlp", help="Q-network")
     p.add_argument("--temperature", type=float, default=1.0, help="STAR's pi-hat temperature")

@@ -106,6 +106,8 @@ class TrainSpec:
     beat random play at CPU budgets (see ``benchmarks/README.md``)."""
     double_q: bool = False
     """Discrete agents: Double DQN targets (the online network picks the next action)."""
+    n_step: int | None = None
+    """Discrete agents: steps of the DQN's TD target (default 1, the one-step target)."""
     hidden: int | None = None
     """Hidden width override (two layers) for every network."""
     batch: int | None = None
@@ -203,12 +205,19 @@ def _with_noise(cfg: Any, spec: TrainSpec) -> Any:
 
 
 def _with_discount(cfg: Any, spec: TrainSpec) -> Any:
-    """Apply ``--gamma`` (every backbone) and ``--double-q`` (DQN-based agents only)."""
+    """Apply ``--gamma`` (every backbone), ``--double-q`` and ``--n-step`` (DQN-based agents
+    only)."""
     if spec.double_q and not hasattr(cfg, "dqn"):
         raise ConfigError(
             f"--double-q: Double DQN targets apply to the discrete agents (Discrete action "
             f"spaces); --algo {spec.algo} on this env is an actor-critic whose critics already "
             "take the minimum of two Q estimates. Drop --double-q."
+        )
+    if spec.n_step is not None and not hasattr(cfg, "dqn"):
+        raise ConfigError(
+            f"--n-step={spec.n_step}: multi-step TD targets apply to the discrete agents "
+            f"(Discrete action spaces); --algo {spec.algo} on this env is an actor-critic with "
+            "one-step targets. Drop --n-step."
         )
     changes: dict[str, Any] = {}
     for name in ("td3", "sac", "dqn"):
@@ -218,6 +227,8 @@ def _with_discount(cfg: Any, spec: TrainSpec) -> Any:
         upd: dict[str, Any] = {} if spec.gamma is None else {"gamma": spec.gamma}
         if spec.double_q and name == "dqn":
             upd["double_q"] = True
+        if spec.n_step is not None and name == "dqn":
+            upd["n_step"] = spec.n_step
         if upd:
             changes[name] = replace(sub, **upd)
     return replace(cfg, **changes) if changes else cfg

@@ -123,10 +123,10 @@ def test_discrete_train_takes_batch_and_eta_and_refuses_beta(tmp_path, capsys):
 def test_gamma_reaches_every_backbone_and_double_q_only_discrete_agents(tmp_path, capsys):
     out = tmp_path / "dq"
     rc = main(["train", "--env", "CartPole-v1", "--steps", "150", "--out", str(out), *TINY,
-               "--gamma", "0.95", "--double-q"])  # fmt: skip
+               "--gamma", "0.95", "--double-q", "--n-step", "3"])  # fmt: skip
     assert rc == 0
     dqn = json.loads((out / "config.json").read_text())["agent_config"]["dqn"]
-    assert dqn["gamma"] == 0.95 and dqn["double_q"] is True
+    assert dqn["gamma"] == 0.95 and dqn["double_q"] is True and dqn["n_step"] == 3
     rc = main(["train", "--env", "Pendulum-v1", "--steps", "60", "--out", str(tmp_path / "g"),
                *TINY, "--gamma", "0.9"])  # fmt: skip
     assert rc == 0
@@ -137,6 +137,12 @@ def test_gamma_reaches_every_backbone_and_double_q_only_discrete_agents(tmp_path
                *TINY, "--double-q"])  # fmt: skip
     assert rc == 2
     assert "--double-q: Double DQN targets apply to the discrete agents" in (
+        capsys.readouterr().err
+    )
+    rc = main(["train", "--env", "Pendulum-v1", "--steps", "60", "--out", str(tmp_path / "n"),
+               *TINY, "--n-step", "3"])  # fmt: skip
+    assert rc == 2
+    assert "--n-step=3: multi-step TD targets apply to the discrete agents" in (
         capsys.readouterr().err
     )
 

@@ -61,6 +61,22 @@ def test_td_loss_target_bootstraps_only_non_terminal():
     assert any(p.grad is not None for p in nets.q.parameters())
 
 
+def test_td_loss_uses_the_batch_discount_of_multi_step_returns():
+    nets = QNets.build(3, 3, (8,), seed=0)
+    batch = _batch()
+    batch["discount"] = torch.tensor([0.5, 0.5, 0.125, 0.25])
+    loss, _ = td_loss(batch, nets, TDConfig(gamma=0.5))
+    with torch.no_grad():
+        q = nets.q(batch["obs"])[torch.arange(4), batch["act"]]
+        v = nets.target(batch["next_obs"]).max(1).values
+        y = batch["reward"] + batch["discount"] * (1 - batch["terminated"]) * v
+    assert float(loss.detach()) == pytest.approx(float(((q - y) ** 2).mean()), rel=1e-5)
+    one_step, _ = td_loss({**batch, "discount": torch.full((4,), 0.5)}, nets, TDConfig(0.5))
+    plain, _ = td_loss({k: v for k, v in batch.items() if k != "discount"}, nets, TDConfig(0.5))
+    assert one_step.item() == pytest.approx(plain.item(), rel=1e-6)
+    assert loss.item() != pytest.approx(plain.item(), rel=1e-3)
+
+
 def test_in_sample_kl_matches_definition_and_direction():
     q = torch.tensor([[1.0, 2.0, 30.0]])
     qh = torch.tensor([[0.0, 3.0, -50.0]])
@@ -116,6 +132,8 @@ def test_config_errors():
         DQNConfig(eps_start=0.1, eps_end=0.5)
     with pytest.raises(ConfigError, match="network='rnn'|expected 'mlp' or 'cnn'"):
         DQNConfig(network="rnn")
+    with pytest.raises(ConfigError, match="n_step=0: expected >= 1"):
+        DQNConfig(n_step=0)
     with pytest.raises(ConfigError, match="feedback_every=0: expected >= 1"):
         DiscreteAgentConfig(feedback_every=0)
 
@@ -221,11 +239,11 @@ def test_same_seed_same_agent():
     np.testing.assert_array_equal(run(), run())
 
 
-def test_true_reward_dqn_learns_deterministic_frozen_lake():
+@pytest.mark.parametrize("n_step", [1, 3])
+def test_true_reward_dqn_learns_deterministic_frozen_lake(n_step):
     env = gym.make("FrozenLake-v1", is_slippery=False)
-    cfg = DiscreteAgentConfig(
-        dqn=DQNConfig(hidden_sizes=(64, 64), batch_size=64, eps_decay_steps=2500), seed_steps=500
-    )
+    dqn = DQNConfig(hidden_sizes=(64, 64), batch_size=64, eps_decay_steps=2500, n_step=n_step)
+    cfg = DiscreteAgentConfig(dqn=dqn, seed_steps=500)
     agent = TrueRewardDQN(env, cfg, seed=0).learn(5000)
     obs, _ = env.reset(seed=0)
     total, done = 0.0, False

@@ -251,3 +251,66 @@ def test_transitions_keep_their_own_reward_until_relabelled():
     assert g.lookup(np.int64(0))[0][0] == pytest.approx(3.0)
     g.relabel(lambda obs, act: np.full(len(obs), 5.0))
     assert set(g.sample(16, np.random.default_rng(1))["reward"].tolist()) == {5.0}
+
+
+class _AllIndices:
+    """Stands in for a Generator: ``integers(0, n, size)`` returns every ring index once."""
+
+    def integers(self, low, high, size):
+        return np.arange(high)
+
+
+def test_multi_step_sample_follows_episodes_and_stops_at_their_ends():
+    g = TransitionGraph((), np.int64, 1, GraphQConfig(capacity=5, gamma=0.5))
+    steps = [  # (s, r, s', terminated, truncated); the first is evicted by the sixth
+        (0, 1.0, 1, False, False),
+        (1, 2.0, 2, True, False),  # terminal
+        (10, 4.0, 11, False, True),  # truncated
+        (20, 8.0, 21, False, False),
+        (21, 16.0, 22, False, False),
+        (22, 32.0, 23, False, False),  # newest: the episode is not finished
+    ]
+    for s, r, d, term, trunc in steps:
+        g.add(np.int64(s), 0, r, np.int64(d), terminated=term, truncated=trunc)
+    b = g.sample(5, _AllIndices(), n_step=3)
+    by_obs = {int(o): i for i, o in enumerate(b["obs"])}
+    expect = {  # obs: (k-step return, s_{t+k}, terminated, gamma^k)
+        1: (2.0, 2, True, 0.5),
+        10: (4.0, 11, False, 0.5),
+        20: (8.0 + 0.5 * 16.0 + 0.25 * 32.0, 23, False, 0.125),
+        21: (16.0 + 0.5 * 32.0, 23, False, 0.25),
+        22: (32.0, 23, False, 0.5),
+    }
+    assert set(by_obs) == set(expect)
+    for obs, (ret, nxt, term, disc) in expect.items():
+        i = by_obs[obs]
+        assert b["reward"][i] == pytest.approx(ret)
+        assert (int(b["next_obs"][i]), bool(b["terminated"][i])) == (nxt, term)
+        assert b["discount"][i] == pytest.approx(disc)
+    one = g.sample(5, _AllIndices())
+    np.testing.assert_array_equal(one["reward"], g.transition_reward[:5])
+    np.testing.assert_allclose(one["discount"], 0.5)
+    with pytest.raises(ConfigError, match="n_step >= 1, got 0"):
+        g.sample(2, np.random.default_rng(0), n_step=0)
+
+
+def test_episode_ends_survive_checkpoints_and_are_inferred_for_old_ones():
+    g = TransitionGraph((), np.int64, 1, GraphQConfig(capacity=8))
+    g.add(np.int64(0), 0, 1.0, np.int64(1), terminated=False)
+    g.add(np.int64(1), 0, 1.0, np.int64(2), terminated=False, truncated=True)
+    g.add(np.int64(5), 0, 1.0, np.int64(6), terminated=False)
+    g.add(np.int64(6), 0, 1.0, np.int64(7), terminated=True)
+    g.add(np.int64(9), 0, 1.0, np.int64(3), terminated=False)
+    ends = [False, True, False, True, True]  # the newest has no successor yet
+    state = g.state_dict()
+    h = TransitionGraph((), np.int64, 1, GraphQConfig(capacity=8))
+    h.load_state_dict(state)
+    np.testing.assert_array_equal(h.episode_end[:5], [False, True, False, True, False])
+    del state["episode_end"]
+    old = TransitionGraph((), np.int64, 1, GraphQConfig(capacity=8))
+    old.load_state_dict(state)
+    np.testing.assert_array_equal(old.episode_end[:5], ends)
+    b1 = h.sample(5, _AllIndices(), n_step=4)
+    b2 = old.sample(5, _AllIndices(), n_step=4)
+    for key in ("reward", "next_obs", "discount"):
+        np.testing.assert_array_equal(b1[key], b2[key])

@@ -52,13 +52,16 @@ class DQNConfig:
     state-entropy reward always uses one step."""
     network: str = "mlp"
     """``"mlp"`` on the flattened observation, or ``"cnn"`` for ``(H, W, C)`` Box observations
-    such as Sokoban's image (about 10x slower per update on a CPU)."""
+    such as Sokoban's image (slower per update on a CPU: about 12x with the default layers)."""
+    conv_channels: tuple[int, ...] = (32, 64)
+    """CNN only: output channels of its 3x3 convolutions."""
+    conv_hidden: tuple[int, ...] = (256,)
+    """CNN only: widths of its fully connected layers (``hidden_sizes`` is the MLP's)."""
 
     def __post_init__(self) -> None:
         TDConfig(self.gamma, double_q=self.double_q)
-        for name in (
-            "batch_size", "target_update_every", "eps_decay_steps", "train_every", "n_step"
-        ):
+        positive = ("batch_size", "target_update_every", "eps_decay_steps", "train_every", "n_step")
+        for name in positive:
             if getattr(self, name) < 1:
                 raise ConfigError(f"DQNConfig.{name}={getattr(self, name)}: expected >= 1.")
         if not (0.0 <= self.eps_end <= self.eps_start <= 1.0):
@@ -68,6 +71,14 @@ class DQNConfig:
             )
         if self.network not in ("mlp", "cnn"):
             raise ConfigError(f"DQNConfig.network={self.network!r}: expected 'mlp' or 'cnn'.")
+        for name in ("hidden_sizes", "conv_channels", "conv_hidden"):
+            widths = getattr(self, name)
+            if not all(isinstance(w, int) and w >= 1 for w in widths):
+                raise ConfigError(
+                    f"DQNConfig.{name}={widths!r}: expected a tuple of positive ints."
+                )
+        if self.network == "cnn" and not self.conv_channels:
+            raise ConfigError("DQNConfig.conv_channels=(): the CNN needs at least one layer.")
         if not 0.0 < self.tau <= 1.0 or self.lr <= 0:
             raise ConfigError(
                 f"DQNConfig: expected 0 < tau <= 1 and lr > 0, got {self.tau}, {self.lr}."

@@ -78,34 +78,48 @@ class QNetwork(nn.Module):
 
 
 class ConvQNetwork(nn.Module):
-    """Small CNN ``Q(s, .)`` for ``(H, W, C)`` image observations passed flattened.
+    """CNN ``Q(s, .)`` for ``(H, W, C)`` image observations passed flattened.
 
-    Two 3x3 same-padding convolutions (32, 64 channels) and a 256-unit hidden layer; the
-    input is the encoded observation ``(B, H * W * C)`` reshaped to ``(B, C, H, W)``.
+    3x3 same-padding convolutions (``channels``, default 32 then 64), then ReLU layers of
+    ``hidden_sizes`` (default one of 256) on the flattened feature map; the input is the encoded
+    observation ``(B, H * W * C)`` reshaped to ``(B, C, H, W)``.
 
     Args:
         image_shape: ``(H, W, C)`` of one observation.
         num_actions: Number of discrete actions.
+        channels: Output channels of each convolution.
+        hidden_sizes: Widths of the fully connected layers after them.
 
     Example:
         >>> ConvQNetwork((5, 5, 3), 8)(torch.zeros(2, 75)).shape
         torch.Size([2, 8])
+        >>> ConvQNetwork((5, 5, 3), 8, channels=(16, 16, 16), hidden_sizes=())(
+        ...     torch.zeros(2, 75)).shape
+        torch.Size([2, 8])
     """
 
-    def __init__(self, image_shape: Sequence[int], num_actions: int) -> None:
+    def __init__(
+        self,
+        image_shape: Sequence[int],
+        num_actions: int,
+        channels: Sequence[int] = (32, 64),
+        hidden_sizes: Sequence[int] = (256,),
+    ) -> None:
         super().__init__()
         h, w, c = (int(x) for x in image_shape)
         self.image_shape = (h, w, c)
-        self.net = nn.Sequential(
-            nn.Conv2d(c, 32, 3, padding=1),
-            nn.ReLU(),
-            nn.Conv2d(32, 64, 3, padding=1),
-            nn.ReLU(),
-            nn.Flatten(),
-            nn.Linear(64 * h * w, 256),
-            nn.ReLU(),
-            nn.Linear(256, num_actions),
-        )
+        layers: list[nn.Module] = []
+        last = c
+        for width in channels:
+            layers += [nn.Conv2d(last, int(width), 3, padding=1), nn.ReLU()]
+            last = int(width)
+        layers.append(nn.Flatten())
+        last *= h * w
+        for width in hidden_sizes:
+            layers += [nn.Linear(last, int(width)), nn.ReLU()]
+            last = int(width)
+        layers.append(nn.Linear(last, num_actions))
+        self.net = nn.Sequential(*layers)
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         """``obs: (B, H * W * C)`` -> ``(B, num_actions)``."""
@@ -134,6 +148,7 @@ class QNets:
         hidden_sizes: Sequence[int],
         seed: int,
         image_shape: Sequence[int] | None = None,
+        conv: tuple[Sequence[int], Sequence[int]] = ((32, 64), (256,)),
     ) -> QNets:
         """Fresh networks, initialised from ``seed`` (the global torch RNG is left untouched).
 
@@ -143,13 +158,14 @@ class QNets:
             hidden_sizes: Hidden widths of the MLP (unused by the CNN).
             seed: Initialisation seed.
             image_shape: ``(H, W, C)`` to build a :class:`ConvQNetwork` instead of an MLP.
+            conv: The CNN's ``(channels, hidden_sizes)``.
         """
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(seed)
             if image_shape is None:
                 q: nn.Module = QNetwork(obs_dim, num_actions, hidden_sizes)
             else:
-                q = ConvQNetwork(image_shape, num_actions)
+                q = ConvQNetwork(image_shape, num_actions, *conv)
         target = copy.deepcopy(q)
         for p in target.parameters():
             p.requires_grad_(False)

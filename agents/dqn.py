@@ -357,6 +357,7 @@ class DiscreteAgent:
             self.cfg.dqn.hidden_sizes,
             seed,
             self._image_shape,
+            (self.cfg.dqn.conv_channels, self.cfg.dqn.conv_hidden),
         )
 
     def _reset_q(self) -> None:

@@ -180,7 +180,8 @@ def _dqn_config(args: argparse.Namespace) -> DQNConfig:
     return DQNConfig(
         hidden_sizes=tuple(args.hidden), batch_size=args.batch_size, gamma=args.gamma,
         double_q=args.double_q, eps_decay_steps=max(1, args.steps // 2), network=args.network,
-        n_step=args.n_step,
+        n_step=args.n_step, conv_channels=tuple(args.conv_channels),
+        conv_hidden=tuple(args.conv_hidden),
     )  # fmt: skip
 
 
@@ -218,12 +219,20 @@ def _run(algo: str, env_id: str, labels: int, seed: int, args: argparse.Namespac
         "algo": algo, "env": env_id, "labels": labels if algo != "dqn-true" else None,
         "gamma": args.gamma, "double_q": args.double_q, "obs": args.obs, "network": args.network,
         "n_step": args.n_step,
+        "conv": [args.conv_channels, args.conv_hidden] if args.network == "cnn" else None,
         "seed": seed, "eval_return": ret, "eval_solve_rate": solve,
         "train_return_last20": float(np.mean([e[1] for e in tail])) if tail else float("nan"),
         "train_solve_last20": float(np.mean([e[2] for e in tail])) if tail else float("nan"),
         "wall_s": wall, "graph_s": agent.timing["graph_s"], "relabel_s": agent.timing["relabel_s"],
         "queries": getattr(getattr(agent, "pref_env", None), "num_queries", 0),
     }  # fmt: skip
+
+
+def _net_label(run: dict) -> str:
+    conv = run.get("conv")
+    if not conv:
+        return run.get("network") or "mlp"
+    return "cnn " + "/".join("-".join(str(w) for w in part) or "-" for part in conv)
 
 
 def _learn_table(runs: list[dict]) -> list[str]:
@@ -235,7 +244,7 @@ def _learn_table(runs: list[dict]) -> list[str]:
     groups: dict[tuple, list[dict]] = {}
     for r in runs:
         key = (r["env"], r["algo"], r["labels"], r.get("gamma"), r.get("double_q"))
-        key += (r.get("n_step") or 1, r.get("obs") or "rgb", r.get("network") or "mlp")
+        key += (r.get("n_step") or 1, r.get("obs") or "rgb", _net_label(r))
         groups.setdefault(key, []).append(r)
     for (env_id, algo, labels, gamma, double_q, n_step, obs, net), rs in groups.items():
 
@@ -285,7 +294,8 @@ def bench_report(args: argparse.Namespace) -> None:
         if not path.exists():
             raise SystemExit(f"--merge {tag}: expected {path}, written by --part learn --tag {tag}")
         saved = json.loads(path.read_text())
-        defaults = {k: saved["args"].get(k) for k in ("gamma", "double_q", "n_step", "obs", "network")}
+        keys = ("gamma", "double_q", "n_step", "obs", "network")
+        defaults = {k: saved["args"].get(k) for k in keys}
         runs += [{**defaults, **r} for r in saved["runs"]]
     payload = {"machine": _machine(), "merged": args.merge, "runs": runs}
     _write(args.tag, payload, _learn_table(runs))
@@ -498,6 +508,8 @@ def main() -> None:
     p.add_argument("--n-step", type=int, default=1, help="steps of the DQN's TD target")
     p.add_argument("--obs", choices=["rgb", "one_hot"], default="rgb", help="Sokoban observation")
     p.add_argument("--network", choices=["mlp", "cnn"], default="mlp", help="Q-network")
+    p.add_argument("--conv-channels", type=int, nargs="+", default=[32, 64], help="CNN layers")
+    p.add_argument("--conv-hidden", type=int, nargs="*", default=[256], help="CNN head widths")
     p.add_argument("--temperature", type=float, default=1.0, help="STAR's pi-hat temperature")
     p.add_argument(
         "--algos", nargs="+", default=["star-discrete", "pebble-discrete", "dqn-true"],

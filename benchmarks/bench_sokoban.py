@@ -15,6 +15,11 @@ Parts (``--part``):
   solver's shortest plan. ``--room-pool K`` trains on K fixed rooms (those of reset seeds
   ``0..K-1``) and evaluates on the first of them, which separates learning rooms from
   generalising to new ones.
+* ``supervised``: can the Q-network represent Q* and generalise it to new rooms at all? Exact
+  Q* (value iteration over every reachable state of a room, discount ``--gamma``) of the rooms of
+  reset seeds ``0..K-1`` (``--room-pool K``) is regressed by the ``--network`` for ``--steps``
+  Adam steps; reported are the fit (MSE on those states) and the greedy policy's solve rate on
+  ``--eval-episodes`` new rooms (the evaluation seeds), which takes the RL out of the question.
 * ``overhead``: STAR vs discrete PEBBLE trained in alternating chunks on one machine; the wall
   time difference is the cost of Q-hat (Eq. (11)) and L_reg.
 * ``learn``: STAR-discrete, discrete PEBBLE and the true-reward DQN on Push-5x5-1 and Push-6x6-1
@@ -45,10 +50,13 @@ import torch
 
 import pbrl_gym
 import pbrl_gym.envs
+from agents.discrete_losses import QNets
 from agents.dqn import PEBBLEDQN, STARDQN, DiscreteAgentConfig, DQNConfig, TrueRewardDQN
 from agents.graph_q import GraphQConfig, TransitionGraph
 from pbrl_gym.envs.sokoban import solve as solve_room
 
+PARTS = ("speed", "graph", "learn", "overhead", "baseline", "report", "diagnose", "rooms")
+PARTS += ("supervised",)
 RESULTS = Path(__file__).resolve().parent / "results"
 
 
@@ -219,13 +227,17 @@ def _run(algo: str, env_id: str, labels: int, seed: int, args: argparse.Namespac
         "algo": algo, "env": env_id, "labels": labels if algo != "dqn-true" else None,
         "gamma": args.gamma, "double_q": args.double_q, "obs": args.obs, "network": args.network,
         "n_step": args.n_step,
-        "conv": [args.conv_channels, args.conv_hidden] if args.network == "cnn" else None,
+        "conv": _run_conv(args),
         "seed": seed, "eval_return": ret, "eval_solve_rate": solve,
         "train_return_last20": float(np.mean([e[1] for e in tail])) if tail else float("nan"),
         "train_solve_last20": float(np.mean([e[2] for e in tail])) if tail else float("nan"),
         "wall_s": wall, "graph_s": agent.timing["graph_s"], "relabel_s": agent.timing["relabel_s"],
         "queries": getattr(getattr(agent, "pref_env", None), "num_queries", 0),
     }  # fmt: skip
+
+
+def _run_conv(args: argparse.Namespace) -> list | None:
+    return [args.conv_channels, args.conv_hidden] if args.network == "cnn" else None
 
 
 def _net_label(run: dict) -> str:
@@ -480,11 +492,110 @@ def bench_diagnose(args: argparse.Namespace) -> None:
     print("\n".join(table))
 
 
+def _room_q_star(env: Any, seed: int, gamma: float) -> dict[str, Any]:
+    """Every state reachable from the room of reset ``seed``: observations, transitions and the
+    optimal Q (value iteration to convergence; solved states are terminal)."""
+    env.reset(seed=seed)
+    start = env.room
+    key = lambda room: (room.player, frozenset(room.boxes))  # noqa: E731
+    rooms, order = {key(start): start}, [key(start)]
+    obs, trans = {}, {}
+    i = 0
+    while i < len(order):
+        k = order[i]
+        i += 1
+        obs[k] = env.reset(options={"room": rooms[k]})[0].ravel()
+        for a in range(8):
+            env.reset(options={"room": rooms[k]})
+            _, r, term, _, _ = env.step(a)
+            nk = key(env.room)
+            trans[(k, a)] = (float(r), bool(term), nk)
+            if not term and nk not in rooms:
+                rooms[nk] = env.room
+                order.append(nk)
+    v = dict.fromkeys(order, 0.0)
+    for _ in range(10_000):
+        q = {
+            k: [r + (0.0 if t else gamma * v[n]) for r, t, n in (trans[(k, a)] for a in range(8))]
+            for k in order
+        }
+        new = {k: max(q[k]) for k in order}
+        done = max(abs(new[k] - v[k]) for k in order) < 1e-9
+        v = new
+        if done:
+            break
+    return {"order": order, "obs": obs, "q": q, "start": key(start), "trans": trans}
+
+
+def bench_supervised(args: argparse.Namespace) -> None:
+    torch.set_num_threads(1)
+    env_id = args.extra_envs[0] if args.extra_envs else "pbrl/Sokoban-Push-6x6-1-v0"
+    env = gym.make(env_id, observation=args.obs).unwrapped
+    start = time.perf_counter()
+    train = [_room_q_star(env, s, args.gamma) for s in range(args.room_pool)]
+    evals = [_room_q_star(env, 100_000 + i, args.gamma) for i in range(args.eval_episodes)]
+    x = torch.tensor(np.array([t["obs"][k] for t in train for k in t["order"]]), dtype=torch.float32)
+    y = torch.tensor(np.array([t["q"][k] for t in train for k in t["order"]]), dtype=torch.float32)
+    tables_s = time.perf_counter() - start
+    dqn = _dqn_config(args)
+    shape = tuple(env.observation_space.shape) if args.network == "cnn" else None
+    nets = QNets.build(
+        x.shape[1], 8, dqn.hidden_sizes, 0, shape, (dqn.conv_channels, dqn.conv_hidden)
+    )
+    opt = torch.optim.Adam(nets.q.parameters(), lr=dqn.lr)
+    rng = np.random.default_rng(0)
+
+    def greedy_solves() -> float:
+        solved = 0
+        for room in evals:
+            k = room["start"]
+            for _ in range(120):
+                with torch.no_grad():
+                    a = int(nets.q(torch.from_numpy(room["obs"][k][None])).argmax())
+                _, term, k = room["trans"][(k, a)]
+                if term:
+                    solved += 1
+                    break
+        return solved / len(evals)
+
+    rows = []
+    fit_start = time.perf_counter()
+    for step in range(1, args.steps + 1):
+        idx = torch.from_numpy(rng.integers(0, len(x), dqn.batch_size))
+        loss = ((nets.q(x[idx]) - y[idx]) ** 2).mean()
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+        if step % max(1, args.steps // 4) == 0 or step == args.steps:
+            with torch.no_grad():
+                mse = float(((nets.q(x) - y) ** 2).mean())
+            rows.append({"step": step, "train_mse": mse, "eval_greedy_solve": greedy_solves()})
+            print(json.dumps(rows[-1]), flush=True)
+    net = _net_label({"network": args.network, "conv": _run_conv(args)})
+    if args.network == "mlp":
+        net += " " + "-".join(str(w) for w in args.hidden)
+    table = [
+        "| env | obs / net | training rooms | states | Adam steps | train MSE |"
+        " greedy solve rate (new rooms) |",
+        "|---|---|---|---|---|---|---|",
+    ]  # fmt: skip
+    for r in rows:
+        table.append(
+            f"| {env_id.split('/')[1]} | {args.obs} / {net} | {args.room_pool} | {len(x)} | "
+            f"{r['step']} | {r['train_mse']:.3f} | {r['eval_greedy_solve']:.2f} |"
+        )
+    payload = {
+        "machine": _machine(), "args": vars(args), "rows": rows, "states": len(x),
+        "tables_s": tables_s, "fit_s": time.perf_counter() - fit_start,
+    }  # fmt: skip
+    _write(args.tag, payload, table)
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     p.add_argument(
         "--part",
-        choices=["speed", "graph", "learn", "overhead", "baseline", "report", "diagnose", "rooms"],
+        choices=PARTS,
         required=True,
     )
     p.add_argument("--resets", type=int, default=2000, help="resets per env (speed)")
@@ -535,6 +646,8 @@ def main() -> None:
         bench_rooms(args.resets)
     elif args.part == "diagnose":
         bench_diagnose(args)
+    elif args.part == "supervised":
+        bench_supervised(args)
     else:
         bench_learn(args)
 

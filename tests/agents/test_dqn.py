@@ -132,10 +132,34 @@ def test_config_errors():
         DQNConfig(eps_start=0.1, eps_end=0.5)
     with pytest.raises(ConfigError, match="network='rnn'|expected 'mlp' or 'cnn'"):
         DQNConfig(network="rnn")
+    with pytest.raises(ConfigError, match=r"conv_channels=\(16, 0\): expected a tuple of positive"):
+        DQNConfig(conv_channels=(16, 0))
+    with pytest.raises(ConfigError, match="the CNN needs at least one layer"):
+        DQNConfig(network="cnn", conv_channels=())
     with pytest.raises(ConfigError, match="n_step=0: expected >= 1"):
         DQNConfig(n_step=0)
     with pytest.raises(ConfigError, match="feedback_every=0: expected >= 1"):
         DiscreteAgentConfig(feedback_every=0)
+
+
+def test_cnn_layers_follow_the_config_and_default_keeps_its_parameter_names():
+    env = gym.make("pbrl/Sokoban-Push-5x5-1-v0", observation="one_hot")
+    default = TrueRewardDQN(env, DiscreteAgentConfig(dqn=DQNConfig(network="cnn")))
+    shapes = {k: tuple(v.shape) for k, v in default.nets.q.state_dict().items()}
+    assert shapes == {
+        "net.0.weight": (32, 7, 3, 3), "net.0.bias": (32,),
+        "net.2.weight": (64, 32, 3, 3), "net.2.bias": (64,),
+        "net.5.weight": (256, 64 * 25), "net.5.bias": (256,),
+        "net.7.weight": (8, 256), "net.7.bias": (8,),
+    }  # fmt: skip
+    small = DQNConfig(network="cnn", conv_channels=(8, 8, 8), conv_hidden=(16, 12))
+    agent = TrueRewardDQN(env, DiscreteAgentConfig(dqn=small, seed_steps=10))
+    convs = [m for m in agent.nets.q.net if isinstance(m, torch.nn.Conv2d)]
+    linears = [m for m in agent.nets.q.net if isinstance(m, torch.nn.Linear)]
+    assert [m.out_channels for m in convs] == [8, 8, 8]
+    assert [(m.in_features, m.out_features) for m in linears] == [(200, 16), (16, 12), (12, 8)]
+    obs, _ = env.reset(seed=0)
+    assert agent.learn(40).q_values(obs).shape == (1, 8)
 
 
 def test_agents_check_spaces_and_preference_env():

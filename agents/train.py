@@ -61,6 +61,9 @@ class TrainSpec:
 
     env: str = "HalfCheetah-v5"
     """Env id: Gymnasium, ``dm_control/<domain>-<task>-v0``, any ``pbrl_gym.suites.make`` id."""
+    env_kwargs: str | None = None
+    """Extra ``gym.make`` keyword arguments of the env, as a JSON object, e.g.
+    ``'{"observation": "one_hot"}'`` for Sokoban's one-hot cells."""
     algo: str = "star"
     """One of :data:`ALGOS`, or any registered agent name."""
     steps: int = 30_000
@@ -128,11 +131,27 @@ class TrainSpec:
     """Show a progress bar."""
 
     def __post_init__(self) -> None:
+        self.make_kwargs()
         if self.steps < 1 or self.feedback < 0 or self.eval_episodes < 1:
             raise ConfigError(
                 f"TrainSpec: expected steps >= 1, feedback >= 0, eval_episodes >= 1; got "
                 f"steps={self.steps}, feedback={self.feedback}, eval_episodes={self.eval_episodes}."
             )
+
+    def make_kwargs(self) -> dict[str, Any]:
+        """``env_kwargs`` parsed: the keyword arguments passed to ``gym.make``."""
+        if self.env_kwargs is None:
+            return {}
+        try:
+            kwargs = json.loads(self.env_kwargs)
+        except json.JSONDecodeError:
+            kwargs = None
+        if not isinstance(kwargs, dict):
+            raise ConfigError(
+                f"--env-kwargs {self.env_kwargs!r}: expected a JSON object of gym.make keyword "
+                'arguments, e.g. \'{"observation": "one_hot"}\'.'
+            )
+        return kwargs
 
 
 def schedule_for(steps: int) -> dict[str, int]:
@@ -348,7 +367,8 @@ def train(spec: TrainSpec, resume: str | None = None) -> dict[str, float]:
     os.makedirs(spec.out, exist_ok=True)
     if resume is None:
         _clear_previous_run(spec.out)
-    probe = make_base_env(spec.env)
+    env_kwargs = spec.make_kwargs()
+    probe = make_base_env(spec.env, env_kwargs)
     name, overrides, margin = _resolve(spec, probe.action_space)
     probe.close()
     preference = None
@@ -362,8 +382,10 @@ def train(spec: TrainSpec, resume: str | None = None) -> dict[str, float]:
             "normalize_inputs": spec.normalize_reward_inputs,
         }  # fmt: skip
     env_spec = {"env_id": spec.env, "preference": preference, "seed": spec.seed}
+    if env_kwargs:
+        env_spec["env_kwargs"] = env_kwargs
     env = make_env(**env_spec)
-    eval_env = make_base_env(spec.env)
+    eval_env = make_base_env(spec.env, env_kwargs)
     cls = registry.get(name)
     if resume is not None:
         agent = registry.load(os.path.join(spec.out, "checkpoint.pt"), env=env, device=spec.device)

@@ -534,8 +534,8 @@ def bench_supervised(args: argparse.Namespace) -> None:
     start = time.perf_counter()
     train = [_room_q_star(env, s, args.gamma) for s in range(args.room_pool)]
     evals = [_room_q_star(env, 100_000 + i, args.gamma) for i in range(args.eval_episodes)]
-    x = torch.tensor(np.array([t["obs"][k] for t in train for k in t["order"]]), dtype=torch.float32)
-    y = torch.tensor(np.array([t["q"][k] for t in train for k in t["order"]]), dtype=torch.float32)
+    x = torch.from_numpy(np.array([t["obs"][k] for t in train for k in t["order"]], np.float32))
+    y = torch.from_numpy(np.array([t["q"][k] for t in train for k in t["order"]], np.float32))
     tables_s = time.perf_counter() - start
     dqn = _dqn_config(args)
     shape = tuple(env.observation_space.shape) if args.network == "cnn" else None

@@ -219,3 +219,24 @@ def test_demo_still_available(capsys):
         main(["demo", "--help"])
     assert exc.value.code == 0
     assert "--labels" in capsys.readouterr().out
+
+
+def test_env_kwargs_reach_training_evaluation_and_the_checkpoint(tmp_path, capsys):
+    import agents
+
+    out = tmp_path / "oh"
+    rc = main(["train", "--env", "pbrl/Sokoban-Push-5x5-1-v0", "--algo", "star", "--steps", "150",
+               "--out", str(out), *TINY,
+               "--env-kwargs", '{"observation": "one_hot"}'])  # fmt: skip
+    assert rc == 0
+    meta = json.loads((out / "config.json").read_text())
+    assert meta["algo"] == "star-discrete"
+    assert meta["env_spec"]["env_kwargs"] == {"observation": "one_hot"}
+    agent = agents.load(out / "checkpoint.pt")  # rebuilds the env from the checkpoint
+    assert agent.env.observation_space.shape == (5, 5, 7)
+    capsys.readouterr()
+    for bad in ("[1, 2]", "observation=one_hot"):
+        rc = main(["train", "--env", "CartPole-v1", "--out", str(tmp_path / "x"), *TINY,
+                   "--env-kwargs", bad])  # fmt: skip
+        assert rc == 2
+        assert "expected a JSON object of gym.make keyword arguments" in capsys.readouterr().err

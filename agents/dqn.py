@@ -462,7 +462,9 @@ class DiscreteAgent:
         self.reward_learning_started = bool(d["reward_learning_started"])
         if self.pref_env is not None and d["preference"] is not None:
             self.pref_env.load_state_dict(d["preference"])
-        # A resumed run starts a new episode, seeded from the episode count (reproducible).
+        # A resumed run starts a new episode, seeded from the episode count (reproducible);
+        # multi-step returns must not run from the interrupted episode into it.
+        self.memory.end_episode()
         self._obs = None
         self._reset_seed = self.seed + 1 + self.num_episodes
 

@@ -265,6 +265,12 @@ class TransitionGraph:
         self.size = min(self.size + 1, self.cfg.capacity)
         return i
 
+    def end_episode(self) -> None:
+        """Mark the newest transition as its episode's last (the next one starts a new episode
+        though it was not terminal or truncated, e.g. after resuming from a checkpoint)."""
+        if self.size:
+            self.episode_end[(self.pos - 1) % self.cfg.capacity] = True
+
     # ----------------------------------------------------------- Eq. (11)
     def _backup(self, s: int) -> float:
         """Apply Eq. (11) to every in-sample action of vertex ``s``; returns the largest change."""

@@ -247,6 +247,13 @@ def test_save_load_resume_keeps_counts_and_does_not_relabel_twice(tmp_path):
     obs = np.stack([env2.reset(seed=s)[0] for s in range(8)])
     np.testing.assert_array_equal(loaded.predict(obs), agent.predict(obs))
     assert loaded.memory.num_edges == agent.memory.num_edges
+    # the resumed run starts a new episode: multi-step returns stop at the last saved step
+    newest = (loaded.memory.pos - 1) % loaded.memory.cfg.capacity
+    assert loaded.memory.episode_end[newest]
+    n = len(agent.memory)
+    np.testing.assert_array_equal(
+        loaded.memory.episode_end[: n - 1], agent.memory.episode_end[: n - 1]
+    )
     loaded.learn(420)  # one more round is due at step 400
     assert loaded.num_steps == 420 and env2.num_queries == 30
 

@@ -227,7 +227,7 @@ def _run(algo: str, env_id: str, labels: int, seed: int, args: argparse.Namespac
         "algo": algo, "env": env_id, "labels": labels if algo != "dqn-true" else None,
         "gamma": args.gamma, "double_q": args.double_q, "obs": args.obs, "network": args.network,
         "n_step": args.n_step,
-        "conv": _run_conv(args),
+        "conv": _run_conv(args), "hidden": args.hidden,
         "seed": seed, "eval_return": ret, "eval_solve_rate": solve,
         "train_return_last20": float(np.mean([e[1] for e in tail])) if tail else float("nan"),
         "train_solve_last20": float(np.mean([e[2] for e in tail])) if tail else float("nan"),
@@ -243,7 +243,8 @@ def _run_conv(args: argparse.Namespace) -> list | None:
 def _net_label(run: dict) -> str:
     conv = run.get("conv")
     if not conv:
-        return run.get("network") or "mlp"
+        hidden = run.get("hidden")
+        return "mlp" + (" " + "-".join(str(w) for w in hidden) if hidden else "")
     return "cnn " + "/".join("-".join(str(w) for w in part) or "-" for part in conv)
 
 
@@ -306,7 +307,7 @@ def bench_report(args: argparse.Namespace) -> None:
         if not path.exists():
             raise SystemExit(f"--merge {tag}: expected {path}, written by --part learn --tag {tag}")
         saved = json.loads(path.read_text())
-        keys = ("gamma", "double_q", "n_step", "obs", "network")
+        keys = ("gamma", "double_q", "n_step", "obs", "network", "hidden")
         defaults = {k: saved["args"].get(k) for k in keys}
         runs += [{**defaults, **r} for r in saved["runs"]]
     payload = {"machine": _machine(), "merged": args.merge, "runs": runs}
@@ -571,9 +572,7 @@ def bench_supervised(args: argparse.Namespace) -> None:
                 mse = float(((nets.q(x) - y) ** 2).mean())
             rows.append({"step": step, "train_mse": mse, "eval_greedy_solve": greedy_solves()})
             print(json.dumps(rows[-1]), flush=True)
-    net = _net_label({"network": args.network, "conv": _run_conv(args)})
-    if args.network == "mlp":
-        net += " " + "-".join(str(w) for w in args.hidden)
+    net = _net_label({"network": args.network, "conv": _run_conv(args), "hidden": args.hidden})
     table = [
         "| env | obs / net | training rooms | states | Adam steps | train MSE |"
         " greedy solve rate (new rooms) |",

@@ -472,7 +472,8 @@ class TransitionGraph:
         self.obs[:n], self.q[:n], self.reward[:n] = d["obs"], d["q"], d["reward"]
         self.src[:size], self.act[:size] = d["src"], d["act"]
         self.dst[:size], self.terminated[:size] = d["dst"], d["terminated"]
-        self.episode_end[:size] = d.get("episode_end", _chain_breaks(d))
+        ends = d.get("episode_end")
+        self.episode_end[:size] = _chain_breaks(d) if ends is None else ends
         self.transition_reward[:size] = d["transition_reward"]
         self.pos, self.size, self._cursor, self._swept = int(d["pos"]), size, -1, 0
         self._refs = [0] * n

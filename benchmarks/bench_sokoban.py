@@ -57,6 +57,7 @@ from pbrl_gym.envs.sokoban import solve as solve_room
 
 PARTS = ("speed", "graph", "learn", "overhead", "baseline", "report", "diagnose", "rooms")
 PARTS += ("supervised",)
+EVAL_SEED = 100_000  # evaluation room i is the room of reset seed EVAL_SEED + i
 RESULTS = Path(__file__).resolve().parent / "results"
 
 
@@ -113,7 +114,7 @@ def bench_rooms(n: int) -> None:
         fresh = 1000
         again = 0
         for i in range(fresh):
-            env.reset(seed=100_000 + i)
+            env.reset(seed=EVAL_SEED + i)
             again += env.room in seen
         share = again / fresh
         rows.append({"env": env_id, "resets": n, "distinct": len(seen), "seen_share": share})
@@ -173,7 +174,7 @@ def _evaluate(agent: Any, env_id: str, episodes: int, obs: str = "rgb") -> tuple
     env = gym.make(env_id, observation=obs)
     returns, solved = [], []
     for i in range(episodes):
-        obs, _ = env.reset(seed=100_000 + i)
+        obs, _ = env.reset(seed=EVAL_SEED + i)
         total, done, info = 0.0, False, {}
         while not done:
             obs, r, terminated, truncated, info = env.step(agent.predict(obs, deterministic=False))
@@ -439,7 +440,7 @@ def bench_diagnose(args: argparse.Namespace) -> None:
             q0, v0, spread = [], [], []
             for i in range(args.eval_episodes):
                 start = {"room": pool[i % len(pool)]} if pool else None
-                obs, _ = env.reset(seed=100_000 + i, options=start)
+                obs, _ = env.reset(seed=EVAL_SEED + i, options=start)
                 plan = solve_room(env.unwrapped.room)
                 if eps == 0.0 and plan is not None:
                     q0.append(float(agent.q_values(obs).max()))
@@ -534,7 +535,7 @@ def bench_supervised(args: argparse.Namespace) -> None:
     env = gym.make(env_id, observation=args.obs).unwrapped
     start = time.perf_counter()
     train = [_room_q_star(env, s, args.gamma) for s in range(args.room_pool)]
-    evals = [_room_q_star(env, 100_000 + i, args.gamma) for i in range(args.eval_episodes)]
+    evals = [_room_q_star(env, EVAL_SEED + i, args.gamma) for i in range(args.eval_episodes)]
     x = torch.from_numpy(np.array([t["obs"][k] for t in train for k in t["order"]], np.float32))
     y = torch.from_numpy(np.array([t["q"][k] for t in train for k in t["order"]], np.float32))
     tables_s = time.perf_counter() - start

@@ -117,6 +117,14 @@ class DiscreteAgentConfig:
     """Stored observations (drawn at random) the kNN entropy of a batch is measured against."""
     log_every: int = 1000
     """Env steps between ``"train"`` logger events."""
+    normalize_reward: bool = True
+    """Divide learned rewards by their root-mean-square over the stored transitions (recomputed
+    at every relabelling; no shift, so the end of an episode stays worth 0). A reward learned
+    from preferences has no units of its own: on a sparse task it can come out as a small
+    per-step cost (Sokoban: about -0.12 per step and nothing extra for solving, where the true
+    reward pays +10), and the action gaps of its Q-values are then too small for the Q-network
+    to resolve. After the division the stored rewards have unit RMS. Never applied to the true
+    reward or to the pre-training's entropy reward."""
 
     def __post_init__(self) -> None:
         RegularizedTDConfig(self.dqn.gamma, self.eta, self.temperature)

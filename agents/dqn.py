@@ -191,6 +191,9 @@ class DiscreteAgent:
         self.num_updates = 0
         self.reward_learning_started = False
         self.timing = {"graph_s": 0.0, "relabel_s": 0.0, "learn_s": 0.0}
+        self.reward_scale = 1.0
+        """Factor between the reward model's output and the stored rewards
+        (``cfg.normalize_reward``)."""
         self._obs: Any = None
         self._reset_seed: int | None = self.seed
         self._ep = {"return_learned": 0.0, "return_true": 0.0, "length": 0}
@@ -290,7 +293,7 @@ class DiscreteAgent:
                 a = int(self.predict(self._obs)) - self._act_start
             next_obs, r, terminated, truncated, info = env.step(a + self._act_start)
             true_r = float(info.get("true_reward", r))
-            stored = float(r) if cfg.learned_reward else true_r
+            stored = float(r) * self.reward_scale if cfg.learned_reward else true_r
             self.memory.add(
                 self._obs, a, stored, next_obs, terminated=bool(terminated),
                 truncated=bool(truncated),
@@ -372,8 +375,16 @@ class DiscreteAgent:
     def relabel(self) -> dict[str, float]:
         """Overwrite every stored r-hat(s, a) with the current reward model's prediction."""
         model = self.pref_env.reward_model
+        if self.reward_scale != 1.0:  # Q-hat back to the reward model's units
+            self.memory.scale_rewards(1.0 / self.reward_scale)
+            self.reward_scale = 1.0
         out = self.memory.relabel(lambda o, a: model.relabel(o, a + self._act_start))
+        if self.cfg.normalize_reward and self.memory.size > 0:
+            stored = self.memory.transition_reward[: self.memory.size].astype(np.float64)
+            self.reward_scale = 1.0 / max(float(np.sqrt(np.mean(stored**2))), 1e-6)
+            self.memory.scale_rewards(self.reward_scale)
         self.timing["relabel_s"] += out["graph/relabel_s"]
+        out["graph/reward_scale"] = self.reward_scale
         return out
 
     def _batch(self, n_step: int) -> dict[str, torch.Tensor]:
@@ -440,6 +451,7 @@ class DiscreteAgent:
             "num_episodes": self.num_episodes,
             "num_updates": self.num_updates,
             "reward_learning_started": self.reward_learning_started,
+            "reward_scale": self.reward_scale,
             "preference": None if self.pref_env is None else self.pref_env.state_dict(),
         }
 
@@ -460,6 +472,7 @@ class DiscreteAgent:
         self.num_steps, self.num_episodes = int(d["num_steps"]), int(d["num_episodes"])
         self.num_updates = int(d["num_updates"])
         self.reward_learning_started = bool(d["reward_learning_started"])
+        self.reward_scale = float(d.get("reward_scale", 1.0))
         if self.pref_env is not None and d["preference"] is not None:
             self.pref_env.load_state_dict(d["preference"])
         # A resumed run starts a new episode, seeded from the episode count (reproducible);

@@ -439,6 +439,22 @@ class TransitionGraph:
             "graph/relabel_s": time.perf_counter() - start,
         }
 
+    def scale_rewards(self, factor: float) -> None:
+        """Multiply every stored r-hat and Q-hat by ``factor > 0`` (a change of reward units).
+
+        Q-hat scales with the rewards it was backed up from, so the greedy actions of Q-hat and
+        the edges' counts are unchanged.
+        """
+        if not (factor > 0 and np.isfinite(factor)):
+            raise ConfigError(
+                f"TransitionGraph.scale_rewards: expected a finite factor > 0, got {factor!r}."
+            )
+        n = len(self._refs)
+        self.reward[:n] *= np.float32(factor)
+        self.q[:n] *= factor
+        self._vmax = [v * factor for v in self._vmax]
+        self.transition_reward[: self.size] *= np.float32(factor)
+
     # ----------------------------------------------------------- checkpoints
     def state_dict(self) -> dict[str, Any]:
         """Vertex table and transition ring; edges and counts are rebuilt from the ring."""

@@ -20,6 +20,14 @@ Parts (``--part``):
   reset seeds ``0..K-1`` (``--room-pool K``) is regressed by the ``--network`` for ``--steps``
   Adam steps; reported are the fit (MSE on those states) and the greedy policy's solve rate on
   ``--eval-episodes`` new rooms (the evaluation seeds), which takes the RL out of the question.
+* ``reward``: is the learned reward good enough to be optimised? A PreferenceEnv is driven by
+  uniformly random actions for ``--steps`` steps and spends ``--labels`` scripted labels in
+  ``--rounds`` rounds (the agents' reward settings, ``--reward-hidden`` wide). Then every
+  reachable state-action of the ``--eval-episodes`` evaluation rooms is scored by the learned
+  reward, Q is solved exactly under it (value iteration, ``--gamma``) and its greedy policy plays
+  each room under the true dynamics. Its solve rate is that of a perfect optimiser of the
+  learned reward, which takes the RL out of the question; also reported: the correlation of
+  learned and true reward and the learned reward per true-reward event.
 * ``overhead``: STAR vs discrete PEBBLE trained in alternating chunks on one machine; the wall
   time difference is the cost of Q-hat (Eq. (11)) and L_reg.
 * ``learn``: STAR-discrete, discrete PEBBLE and the true-reward DQN on Push-5x5-1 and Push-6x6-1
@@ -56,7 +64,7 @@ from agents.graph_q import GraphQConfig, TransitionGraph
 from pbrl_gym.envs.sokoban import solve as solve_room
 
 PARTS = ("speed", "graph", "learn", "overhead", "baseline", "report", "diagnose", "rooms")
-PARTS += ("supervised",)
+PARTS += ("supervised", "reward")
 EVAL_SEED = 100_000  # evaluation room i is the room of reset seed EVAL_SEED + i
 RESULTS = Path(__file__).resolve().parent / "results"
 
@@ -203,8 +211,9 @@ def _run(algo: str, env_id: str, labels: int, seed: int, args: argparse.Namespac
         feedback_every=args.feedback_every,
         queries_per_feedback=max(1, labels // args.rounds),
         buffer_size=args.steps,
+        normalize_reward=not args.raw_reward,
     )  # fmt: skip
-    base = gym.make(env_id, observation=args.obs)
+    base = gym.make(env_id, observation=args.obs, **json.loads(args.env_kwargs))
     if algo == "dqn-true":
         agent: Any = TrueRewardDQN(base, cfg, seed=seed)
     else:
@@ -227,7 +236,8 @@ def _run(algo: str, env_id: str, labels: int, seed: int, args: argparse.Namespac
     return {
         "algo": algo, "env": env_id, "labels": labels if algo != "dqn-true" else None,
         "gamma": args.gamma, "double_q": args.double_q, "obs": args.obs, "network": args.network,
-        "n_step": args.n_step,
+        "n_step": args.n_step, "env_kwargs": json.loads(args.env_kwargs),
+        "normalize_reward": not args.raw_reward,
         "conv": _run_conv(args), "hidden": args.hidden,
         "seed": seed, "eval_return": ret, "eval_solve_rate": solve,
         "train_return_last20": float(np.mean([e[1] for e in tail])) if tail else float("nan"),
@@ -591,6 +601,120 @@ def bench_supervised(args: argparse.Namespace) -> None:
     _write(args.tag, payload, table)
 
 
+def _value_iteration(room: dict[str, Any], reward: dict[tuple, float], gamma: float) -> dict:
+    """Q of one room's state graph (``_room_q_star``) under ``reward[(state, action)]``."""
+    order, trans = room["order"], room["trans"]
+    v = dict.fromkeys(order, 0.0)
+    q: dict[Any, list[float]] = {}
+    for _ in range(10_000):
+        q = {
+            k: [
+                reward[(k, a)] + (0.0 if trans[(k, a)][1] else gamma * v[trans[(k, a)][2]])
+                for a in range(8)
+            ]
+            for k in order
+        }
+        new = {k: max(q[k]) for k in order}
+        done = max(abs(new[k] - v[k]) for k in order) < 1e-7
+        v = new
+        if done:
+            break
+    return q
+
+
+def _greedy_solves(room: dict[str, Any], q: dict[Any, list[float]], horizon: int = 120) -> bool:
+    k = room["start"]
+    for _ in range(horizon):
+        _, term, k = room["trans"][(k, int(np.argmax(q[k])))]
+        if term:
+            return True
+    return False
+
+
+def _reward_run(env_id: str, labels: int, seed: int, args: argparse.Namespace, evals: list) -> dict:
+    cfg = pbrl_gym.RewardModelConfig(hidden_sizes=tuple(args.reward_hidden))
+    env = pbrl_gym.PreferenceEnv(
+        gym.make(env_id, observation=args.obs), segment_length=args.segment_length,
+        teacher=pbrl_gym.ScriptedTeacher(seed=seed), max_feedback=labels,
+        reward_updates=args.reward_updates, seed=seed, reward_config=cfg,
+        sampler=args.sampler,
+    )  # fmt: skip
+    rng = np.random.default_rng(seed)
+    env.reset(seed=seed)
+    every = max(1, args.steps // args.rounds)
+    start = time.perf_counter()
+    for step in range(1, args.steps + 1):
+        _, _, terminated, truncated, _ = env.step(int(rng.integers(0, 8)))
+        if terminated or truncated:
+            env.reset()
+        if step % every == 0:
+            env.request_feedback(max(1, labels // args.rounds))
+    fit_s = time.perf_counter() - start
+    model = env.reward_model
+    room_shape = env.observation_space.shape
+    true_r, learned_r, solved = [], [], []
+    for room in evals:
+        keys = [(k, a) for k in room["order"] for a in range(8)]
+        obs = np.array([room["obs"][k] for k, _ in keys], np.float32)
+        obs = obs.reshape(len(keys), *room_shape)
+        pred = np.asarray(model.predict(obs, np.array([a for _, a in keys])), np.float64)
+        reward = dict(zip(keys, pred.tolist(), strict=True))
+        solved.append(_greedy_solves(room, _value_iteration(room, reward, args.gamma)))
+        true_r += [room["trans"][key][0] for key in keys]
+        learned_r += pred.tolist()
+    t, lr = np.array(true_r), np.array(learned_r)
+    events = {"step": t < -0.05, "box on": (t > 0.5) & (t < 5), "box off": t < -0.5, "solve": t > 5}
+    events["step"] &= ~events["box off"]
+    return {
+        "env": env_id, "obs": args.obs, "labels": labels, "seed": seed,
+        "reward_hidden": args.reward_hidden, "sampler": args.sampler, "steps": args.steps,
+        "queries": env.num_queries, "fit_s": fit_s,
+        "solve_rate": float(np.mean(solved)), "corr": float(np.corrcoef(t, lr)[0, 1]),
+        "learned_std": float(lr.std()),
+        "learned_by_event": {
+            name: float(lr[mask].mean()) if mask.any() else None
+            for name, mask in events.items()
+        },
+    }  # fmt: skip
+
+
+def bench_reward(args: argparse.Namespace) -> None:
+    torch.set_num_threads(1)
+    env_id = args.extra_envs[0] if args.extra_envs else "pbrl/Sokoban-Push-6x6-1-v0"
+    room_env = gym.make(env_id, observation=args.obs).unwrapped
+    evals = [_room_q_star(room_env, EVAL_SEED + i, args.gamma) for i in range(args.eval_episodes)]
+    oracle = np.mean([_greedy_solves(room, room["q"]) for room in evals])
+    runs = []
+    for labels in args.labels:
+        for seed in args.seeds:
+            runs.append(_reward_run(env_id, labels, seed, args, evals))
+            print(json.dumps(runs[-1]), flush=True)
+    table = [
+        f"Greedy policy of the exact Q under the true reward: solve rate {oracle:.2f}.",
+        "",
+        "| env | obs | reward net | sampler | labels | seeds | solve rate of the learned"
+        " reward's optimum | corr(learned, true) | learned reward's std | mean learned reward at:"
+        " step / box on / box off / solve |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]  # fmt: skip
+    names = ("step", "box on", "box off", "solve")
+    for labels in args.labels:
+        rs = [r for r in runs if r["labels"] == labels]
+        solve = [r["solve_rate"] for r in rs]
+        by = [r["learned_by_event"] for r in rs]
+        ev = [[b[n] for b in by if b[n] is not None] for n in names]
+        table.append(
+            f"| {env_id.split('/')[1]} | {args.obs} | {'x'.join(map(str, args.reward_hidden))} | "
+            f"{args.sampler} | {labels} | {len(rs)} | "
+            f"{np.mean(solve):.2f} +- {np.std(solve):.2f} | "
+            f"{np.mean([r['corr'] for r in rs]):.2f} | "
+            f"{np.mean([r['learned_std'] for r in rs]):.3f} | "
+            + " / ".join(f"{np.mean(e):+.3f}" if e else "-" for e in ev) + " |"
+        )  # fmt: skip
+    payload = {"machine": _machine(), "args": vars(args), "oracle_solve": oracle, "runs": runs}
+    _write(args.tag, payload, table)
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     p.add_argument(
@@ -612,6 +736,17 @@ def main() -> None:
     p.add_argument("--segment-length", type=int, default=50)
     p.add_argument("--reward-updates", type=int, default=50)
     p.add_argument("--hidden", type=int, nargs="+", default=[128, 128])
+    p.add_argument("--reward-hidden", type=int, nargs="+", default=[256, 256, 256])
+    p.add_argument("--sampler", default="disagreement", help="query sampler (reward)")
+    p.add_argument(
+        "--raw-reward", action="store_true",
+        help="store the learned reward unscaled (DiscreteAgentConfig.normalize_reward=False)",
+    )  # fmt: skip
+    p.add_argument(
+        "--env-kwargs", default="{}",
+        help="JSON gym.make keywords of the training env (learn), e.g. a reward variant; the "
+        "evaluation keeps the true reward",
+    )  # fmt: skip
     p.add_argument("--batch-size", type=int, default=64)
     p.add_argument("--eval-episodes", type=int, default=30)
     p.add_argument("--gamma", type=float, default=0.99, help="discount (Table 8a: 0.99)")
@@ -648,6 +783,8 @@ def main() -> None:
         bench_diagnose(args)
     elif args.part == "supervised":
         bench_supervised(args)
+    elif args.part == "reward":
+        bench_reward(args)
     else:
         bench_learn(args)
 

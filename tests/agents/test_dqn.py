@@ -203,9 +203,9 @@ def test_star_relabels_graph_on_every_reward_update_and_backs_up_q_hat():
     assert env.num_queries == 20
     feedback = [e for e in events if e[0] == "feedback"]
     assert [e[1] for e in feedback] == [200, 300]
-    # every stored reward is r-hat(s, a) of the current reward model
+    # every stored reward is r-hat(s, a) of the current reward model, in units of its RMS
     batch = agent.memory.sample(256, np.random.default_rng(0))
-    expected = env.reward_model.relabel(batch["obs"], batch["act"])
+    expected = env.reward_model.relabel(batch["obs"], batch["act"]) * agent.reward_scale
     np.testing.assert_allclose(batch["reward"], expected, rtol=1e-4, atol=1e-5)
     assert np.abs(agent.memory.q).sum() > 0  # Eq. (11) ran
     train = [e[2] for e in events if e[0] == "train" and e[1] > 200]
@@ -215,6 +215,31 @@ def test_star_relabels_graph_on_every_reward_update_and_backs_up_q_hat():
     env.give_feedback(env.query(2), [0.0, 1.0])
     env.train_reward()
     assert not np.any(agent.memory.reward[agent.memory.mask] == 123.0)
+
+
+def test_learned_rewards_are_stored_in_units_of_their_rms():
+    env = _pref_env()
+    agent = PEBBLEDQN(env, _star_cfg(), seed=0)
+    agent.learn(250)  # relabelled at step 200, then 50 steps stored at the same scale
+    model = env.reward_model
+    n = agent.memory.size
+    raw = model.relabel(agent.memory.obs[agent.memory.src[:n]], agent.memory.act[:n])
+    assert agent.reward_scale != 1.0
+    np.testing.assert_allclose(
+        agent.memory.transition_reward[:n], raw * agent.reward_scale, rtol=1e-4, atol=1e-5
+    )
+    agent.relabel()  # the scale is recomputed from the raw rewards, not compounded
+    stored = agent.memory.transition_reward[: agent.memory.size]
+    assert np.sqrt(np.mean(stored.astype(np.float64) ** 2)) == pytest.approx(1.0, rel=1e-4)
+    np.testing.assert_allclose(stored, raw * agent.reward_scale, rtol=1e-4, atol=1e-5)
+    # off: the reward model's output as it is
+    env = _pref_env()
+    agent = PEBBLEDQN(env, _star_cfg(normalize_reward=False), seed=0)
+    agent.learn(250)
+    n = agent.memory.size
+    raw = env.reward_model.relabel(agent.memory.obs[agent.memory.src[:n]], agent.memory.act[:n])
+    assert agent.reward_scale == 1.0
+    np.testing.assert_allclose(agent.memory.transition_reward[:n], raw, rtol=1e-4, atol=1e-5)
 
 
 def test_pebble_has_no_regulariser_and_true_dqn_uses_true_reward():
@@ -244,6 +269,7 @@ def test_save_load_resume_keeps_counts_and_does_not_relabel_twice(tmp_path):
     loaded = registry.load(path, env=env2)
     assert isinstance(loaded, STARDQN)
     assert loaded.num_steps == 350 and env2.num_queries == 20 and env2.num_feedback == 20
+    assert loaded.reward_scale == agent.reward_scale != 1.0
     obs = np.stack([env2.reset(seed=s)[0] for s in range(8)])
     np.testing.assert_array_equal(loaded.predict(obs), agent.predict(obs))
     assert loaded.memory.num_edges == agent.memory.num_edges

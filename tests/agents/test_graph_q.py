@@ -314,3 +314,20 @@ def test_episode_ends_survive_checkpoints_and_are_inferred_for_old_ones():
     b2 = old.sample(5, _AllIndices(), n_step=4)
     for key in ("reward", "next_obs", "discount"):
         np.testing.assert_array_equal(b1[key], b2[key])
+
+
+def test_scale_rewards_scales_r_hat_and_q_hat_and_keeps_greedy_actions():
+    g = _graph()
+    for s, a, r, s2, term in [(0, 0, 1.0, 1, False), (1, 1, -0.5, 2, True), (0, 1, 0.25, 2, True)]:
+        g.add(np.int64(s), a, r, np.int64(s2), terminated=term)
+    g.value_iteration()
+    q0, mask = g.lookup(np.int64(0))
+    g.scale_rewards(4.0)
+    q1, _ = g.lookup(np.int64(0))
+    np.testing.assert_allclose(q1, 4.0 * q0)
+    assert np.argmax(np.where(mask, q1, -np.inf)) == np.argmax(np.where(mask, q0, -np.inf))
+    np.testing.assert_allclose(g.transition_reward[:3], [4.0, -2.0, 1.0])
+    assert g.value_iteration()["graph/max_change"] < 1e-9  # still the fixed point of Eq. (11)
+    np.testing.assert_allclose(g.lookup(np.int64(0))[0], q1)
+    with pytest.raises(ConfigError, match="factor > 0"):
+        g.scale_rewards(0.0)

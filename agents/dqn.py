@@ -7,7 +7,8 @@ memory, the :class:`agents.graph_q.TransitionGraph`:
 2. ``pretrain_steps`` of unsupervised pre-training: the DQN learns from the particle-based
    state-entropy reward (:mod:`agents.common.entropy`) instead of the stored reward;
 3. at ``learn_start = seed_steps + pretrain_steps`` the Q-network is reset, the first feedback
-   round runs (``env.request_feedback``) and every stored reward is relabelled;
+   round runs (``env.request_feedback``) and every stored reward is relabelled (in units of
+   the learned reward's root-mean-square over the memory, ``cfg.normalize_reward``);
 4. every ``feedback_every`` steps after that another round, until the env's label budget is spent.
 
 Relabelling is hooked to ``PreferenceEnv.on_reward_update``, so labels given by hand
@@ -490,9 +491,11 @@ class DiscreteAgent:
             from agents.common.envs import env_from_checkpoint
 
             env = env_from_checkpoint(checkpoint, cls.__name__)
+        # checkpoints from before normalize_reward stored the reward model's output unscaled
+        saved = {"normalize_reward": False, **checkpoint["config"]}
         agent = cls(
             env,
-            DiscreteAgentConfig.from_dict(checkpoint["config"]),
+            DiscreteAgentConfig.from_dict(saved),
             seed=int(checkpoint["seed"]),
             device=device or "cpu",
             env_spec=checkpoint.get("env_spec"),

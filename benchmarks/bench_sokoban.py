@@ -259,18 +259,28 @@ def _net_label(run: dict) -> str:
     return "cnn " + "/".join("-".join(str(w) for w in part) or "-" for part in conv)
 
 
+def _reward_label(run: dict) -> str:
+    """What the agent learned from: the true reward (or a variant of it), or the learned one
+    stored raw or in units of its RMS (runs from before the option were raw)."""
+    if run["algo"] == "dqn-true":
+        kwargs = run.get("env_kwargs") or {}
+        return "true" + (" " + json.dumps(kwargs, separators=(",", ":")) if kwargs else "")
+    return "learned / RMS" if run.get("normalize_reward") else "learned / raw"
+
+
 def _learn_table(runs: list[dict]) -> list[str]:
     table = [
         "| env | algo | labels | seeds | eval return | eval solve rate | train return (last 20%) |"
-        " train solve (last 20%) | wall s | graph share | gamma | double Q | n-step | obs / net |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        " train solve (last 20%) | wall s | graph share | gamma | double Q | n-step | obs / net |"
+        " reward |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     groups: dict[tuple, list[dict]] = {}
     for r in runs:
         key = (r["env"], r["algo"], r["labels"], r.get("gamma"), r.get("double_q"))
-        key += (r.get("n_step") or 1, r.get("obs") or "rgb", _net_label(r))
+        key += (r.get("n_step") or 1, r.get("obs") or "rgb", _net_label(r), _reward_label(r))
         groups.setdefault(key, []).append(r)
-    for (env_id, algo, labels, gamma, double_q, n_step, obs, net), rs in groups.items():
+    for (env_id, algo, labels, gamma, double_q, n_step, obs, net, reward), rs in groups.items():
 
         def ms(key: str, rs: list[dict] = rs) -> str:
             v = np.array([r[key] for r in rs], float)
@@ -283,7 +293,7 @@ def _learn_table(runs: list[dict]) -> list[str]:
             f"{ms('train_return_last20')} | {ms('train_solve_last20')} | {ms('wall_s')} | "
             f"{100 * share:.2f}% | {gamma if gamma is not None else '-'} | "
             f"{'-' if double_q is None else ('yes' if double_q else 'no')} | {n_step} | "
-            f"{obs} / {net} |"
+            f"{obs} / {net} | {reward} |"
         )
     return table
 
@@ -319,7 +329,7 @@ def bench_report(args: argparse.Namespace) -> None:
             raise SystemExit(f"--merge {tag}: expected {path}, written by --part learn --tag {tag}")
         saved = json.loads(path.read_text())
         keys = ("gamma", "double_q", "n_step", "obs", "network", "hidden")
-        defaults = {k: saved["args"].get(k) for k in keys}
+        defaults = {k: saved.get("args", {}).get(k) for k in keys}  # merged: none
         runs += [{**defaults, **r} for r in saved["runs"]]
     payload = {"machine": _machine(), "merged": args.merge, "runs": runs}
     _write(args.tag, payload, _learn_table(runs))

@@ -282,6 +282,11 @@ def test_save_load_resume_keeps_counts_and_does_not_relabel_twice(tmp_path):
     )
     loaded.learn(420)  # one more round is due at step 400
     assert loaded.num_steps == 420 and env2.num_queries == 30
+    # a checkpoint from before normalize_reward resumes with the reward unscaled
+    old = agent.state_dict()
+    del old["config"]["normalize_reward"], old["reward_scale"]
+    resumed = STARDQN.from_checkpoint(old, env=_pref_env(labels=30, seed=9))
+    assert not resumed.cfg.normalize_reward and resumed.reward_scale == 1.0
 
 
 def test_same_seed_same_agent():

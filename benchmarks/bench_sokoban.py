@@ -535,18 +535,9 @@ def _room_q_star(env: Any, seed: int, gamma: float) -> dict[str, Any]:
             if not term and nk not in rooms:
                 rooms[nk] = env.room
                 order.append(nk)
-    v = dict.fromkeys(order, 0.0)
-    for _ in range(10_000):
-        q = {
-            k: [r + (0.0 if t else gamma * v[n]) for r, t, n in (trans[(k, a)] for a in range(8))]
-            for k in order
-        }
-        new = {k: max(q[k]) for k in order}
-        done = max(abs(new[k] - v[k]) for k in order) < 1e-9
-        v = new
-        if done:
-            break
-    return {"order": order, "obs": obs, "q": q, "start": key(start), "trans": trans}
+    room = {"order": order, "obs": obs, "start": key(start), "trans": trans}
+    room["q"] = _value_iteration(room, {k: t[0] for k, t in trans.items()}, gamma, tol=1e-9)
+    return room
 
 
 def bench_supervised(args: argparse.Namespace) -> None:
@@ -611,7 +602,9 @@ def bench_supervised(args: argparse.Namespace) -> None:
     _write(args.tag, payload, table)
 
 
-def _value_iteration(room: dict[str, Any], reward: dict[tuple, float], gamma: float) -> dict:
+def _value_iteration(
+    room: dict[str, Any], reward: dict[tuple, float], gamma: float, tol: float = 1e-7
+) -> dict:
     """Q of one room's state graph (``_room_q_star``) under ``reward[(state, action)]``."""
     order, trans = room["order"], room["trans"]
     v = dict.fromkeys(order, 0.0)
@@ -625,7 +618,7 @@ def _value_iteration(room: dict[str, Any], reward: dict[tuple, float], gamma: fl
             for k in order
         }
         new = {k: max(q[k]) for k in order}
-        done = max(abs(new[k] - v[k]) for k in order) < 1e-7
+        done = max(abs(new[k] - v[k]) for k in order) < tol
         v = new
         if done:
             break

@@ -374,7 +374,8 @@ class DiscreteAgent:
         self.relabel()
 
     def relabel(self) -> dict[str, float]:
-        """Overwrite every stored r-hat(s, a) with the current reward model's prediction."""
+        """Overwrite every stored r-hat(s, a) with the current reward model's prediction, times
+        the new :attr:`reward_scale` (``cfg.normalize_reward``; Q-hat is rescaled with it)."""
         model = self.pref_env.reward_model
         if self.reward_scale != 1.0:  # Q-hat back to the reward model's units
             self.memory.scale_rewards(1.0 / self.reward_scale)

@@ -49,6 +49,7 @@ import json
 import os
 import platform
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -213,7 +214,8 @@ def _run(algo: str, env_id: str, labels: int, seed: int, args: argparse.Namespac
         buffer_size=args.steps,
         normalize_reward=not args.raw_reward,
     )  # fmt: skip
-    base = gym.make(env_id, observation=args.obs, **json.loads(args.env_kwargs))
+    env_kwargs = json.loads(args.env_kwargs)
+    base = gym.make(env_id, observation=args.obs, **env_kwargs)
     if algo == "dqn-true":
         agent: Any = TrueRewardDQN(base, cfg, seed=seed)
     else:
@@ -236,7 +238,7 @@ def _run(algo: str, env_id: str, labels: int, seed: int, args: argparse.Namespac
     return {
         "algo": algo, "env": env_id, "labels": labels if algo != "dqn-true" else None,
         "gamma": args.gamma, "double_q": args.double_q, "obs": args.obs, "network": args.network,
-        "n_step": args.n_step, "env_kwargs": json.loads(args.env_kwargs),
+        "n_step": args.n_step, "env_kwargs": env_kwargs,
         "normalize_reward": not args.raw_reward,
         "conv": _run_conv(args), "hidden": args.hidden,
         "seed": seed, "eval_return": ret, "eval_solve_rate": solve,
@@ -558,18 +560,12 @@ def bench_supervised(args: argparse.Namespace) -> None:
     opt = torch.optim.Adam(nets.q.parameters(), lr=dqn.lr)
     rng = np.random.default_rng(0)
 
+    def q_of(room: dict[str, Any]) -> Callable[[Any], np.ndarray]:
+        return lambda k: nets.q(torch.from_numpy(room["obs"][k][None])).numpy()[0]
+
     def greedy_solves() -> float:
-        solved = 0
-        for room in evals:
-            k = room["start"]
-            for _ in range(120):
-                with torch.no_grad():
-                    a = int(nets.q(torch.from_numpy(room["obs"][k][None])).argmax())
-                _, term, k = room["trans"][(k, a)]
-                if term:
-                    solved += 1
-                    break
-        return solved / len(evals)
+        with torch.no_grad():
+            return float(np.mean([_solves(room, q_of(room)) for room in evals]))
 
     rows = []
     fit_start = time.perf_counter()
@@ -625,13 +621,19 @@ def _value_iteration(
     return q
 
 
-def _greedy_solves(room: dict[str, Any], q: dict[Any, list[float]], horizon: int = 120) -> bool:
+def _solves(room: dict[str, Any], q_of: Callable[[Any], Any], horizon: int = 120) -> bool:
+    """Whether the greedy policy of ``q_of(state) -> action values`` solves a room of
+    ``_room_q_star`` within ``horizon`` steps."""
     k = room["start"]
     for _ in range(horizon):
-        _, term, k = room["trans"][(k, int(np.argmax(q[k])))]
+        _, term, k = room["trans"][(k, int(np.argmax(q_of(k))))]
         if term:
             return True
     return False
+
+
+def _greedy_solves(room: dict[str, Any], q: dict[Any, list[float]]) -> bool:
+    return _solves(room, q.__getitem__)
 
 
 def _reward_run(env_id: str, labels: int, seed: int, args: argparse.Namespace, evals: list) -> dict:

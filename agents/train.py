@@ -2,7 +2,8 @@
 
 A run writes to its output folder:
 
-* ``config.json``: the :class:`TrainSpec`, the agent configuration and the env spec;
+* ``config.json``: the :class:`TrainSpec` (with the env's defaults filled in, listed under
+  ``env_defaults``; see :mod:`agents.presets`), the agent configuration and the env spec;
 * ``metrics.jsonl``: one JSON object per event (``episode``, ``train``, ``feedback``, ``eval``);
 * ``checkpoint.pt``: agent, reward model and preference data (``agents.load`` reads it),
   rewritten at every intermediate evaluation, on Ctrl-C and at the end;
@@ -37,6 +38,7 @@ import torch
 from agents import registry
 from agents.common.envs import make_base_env, make_env
 from agents.evaluation import evaluate
+from agents.presets import with_env_defaults
 from pbrl_gym.errors import ConfigError
 
 __all__ = ["TrainSpec", "ALGOS", "schedule_for", "train"]
@@ -105,14 +107,16 @@ class TrainSpec:
     noise_exponent: float | None = None
     """TD3 backbones: spectral exponent of the exploration noise (0 white, the default; 1 pink)."""
     gamma: float | None = None
-    """Discount override for every agent (default 0.99, Table 8a). Sokoban's DQNs need 0.95 to
-    beat random play at CPU budgets (see ``benchmarks/README.md``)."""
-    double_q: bool = False
-    """Discrete agents: Double DQN targets (the online network picks the next action)."""
+    """Discount override for every agent (default 0.99, Table 8a; 0.95 on Sokoban, whose DQNs
+    need it to beat random play at CPU budgets, see :mod:`agents.presets`)."""
+    double_q: bool | None = None
+    """Discrete agents: Double DQN targets (the online network picks the next action); unset:
+    off, on for Sokoban (:mod:`agents.presets`)."""
     n_step: int | None = None
-    """Discrete agents: steps of the DQN's TD target (default 1, the one-step target)."""
+    """Discrete agents: steps of the DQN's TD target (default 1, the one-step target; 3 on
+    Sokoban)."""
     hidden: int | None = None
-    """Hidden width override (two layers) for every network."""
+    """Hidden width override (two layers) for every network (512 on Sokoban)."""
     batch: int | None = None
     """Batch size override for every network."""
     paper_scale: bool = False
@@ -367,6 +371,12 @@ def train(spec: TrainSpec, resume: str | None = None) -> dict[str, float]:
     os.makedirs(spec.out, exist_ok=True)
     if resume is None:
         _clear_previous_run(spec.out)
+        spec, filled = with_env_defaults(spec)
+        if filled:
+            print(f"pbrl-gym train: {spec.env} defaults applied (an explicit flag overrides "
+                  f"each): {json.dumps(filled)}", file=sys.stderr)  # fmt: skip
+    else:
+        filled = saved.get("env_defaults", {})
     env_kwargs = spec.make_kwargs()
     probe = make_base_env(spec.env, env_kwargs)
     name, overrides, margin = _resolve(spec, probe.action_space)
@@ -403,7 +413,7 @@ def train(spec: TrainSpec, resume: str | None = None) -> dict[str, float]:
         recording_id = rerun.recording_id
     meta = {
         "spec": dataclasses.asdict(spec), "algo": name, "agent_config": agent.cfg.to_dict(),
-        "env_spec": env_spec, "recording_id": recording_id,
+        "env_spec": env_spec, "env_defaults": filled, "recording_id": recording_id,
         "resumes": (saved.get("resumes", 0) + 1) if resume is not None else 0,
     }  # fmt: skip
     with open(os.path.join(spec.out, "config.json"), "w", encoding="utf-8") as f:

@@ -48,7 +48,7 @@ def _add_train_arguments(parser: argparse.ArgumentParser) -> None:
         flag = "--" + f.name.replace("_", "-")
         help_text = docs.get(f.name, "").replace("%", "%%")
         hint = hints[f.name]
-        if hint is bool:
+        if hint is bool or hint == (bool | None):
             parser.add_argument(
                 flag, action=argparse.BooleanOptionalAction, default=f.default, help=help_text
             )

@@ -240,3 +240,28 @@ def test_env_kwargs_reach_training_evaluation_and_the_checkpoint(tmp_path, capsy
                    "--env-kwargs", bad])  # fmt: skip
         assert rc == 2
         assert "expected a JSON object of gym.make keyword arguments" in capsys.readouterr().err
+
+
+def test_sokoban_runs_get_the_sokoban_defaults_unless_a_flag_says_otherwise(tmp_path, capsys):
+    out = tmp_path / "sk"
+    tiny = TINY[2:]  # no --hidden: the Sokoban default (512) applies
+    rc = main(["train", "--env", "pbrl/Sokoban-Push-5x5-1-v0", "--steps", "150",
+               "--out", str(out), *tiny])  # fmt: skip
+    assert rc == 0
+    assert "pbrl/Sokoban-Push-5x5-1-v0 defaults applied" in capsys.readouterr().err
+    meta = json.loads((out / "config.json").read_text())
+    dqn = meta["agent_config"]["dqn"]
+    assert (dqn["gamma"], dqn["double_q"], dqn["n_step"]) == (0.95, True, 3)
+    assert dqn["hidden_sizes"] == [512, 512]
+    assert meta["env_spec"]["env_kwargs"] == {"observation": "one_hot"}
+    assert set(meta["env_defaults"]) == {"gamma", "double_q", "n_step", "hidden", "env_kwargs"}
+    out2 = tmp_path / "sk2"
+    rc = main(["train", "--env", "pbrl/Sokoban-Push-5x5-1-v0", "--steps", "150",
+               "--out", str(out2), *TINY, "--gamma", "0.99", "--no-double-q", "--n-step", "1",
+               "--env-kwargs", '{"observation": "rgb"}'])  # fmt: skip
+    assert rc == 0
+    meta = json.loads((out2 / "config.json").read_text())
+    dqn = meta["agent_config"]["dqn"]
+    assert (dqn["gamma"], dqn["double_q"], dqn["n_step"]) == (0.99, False, 1)
+    assert dqn["hidden_sizes"] == [16, 16] and meta["env_defaults"] == {}
+    assert "defaults applied" not in capsys.readouterr().err

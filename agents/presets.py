@@ -1,0 +1,73 @@
+"""Per-env defaults of ``pbrl-gym train``: settings an env needs that the generic defaults lack.
+
+The bundled Sokoban envs need four changes from the generic DQN defaults before any agent, the
+true-reward DQN included, beats random play on new rooms at CPU budgets (``benchmarks/README.md``,
+"Sokoban and the discrete STAR agents"):
+
+* discount 0.95 (at 0.99 a wall bump is only about 0.2 worse than the best move, less than the
+  Q-network's errors) with Double DQN targets;
+* one input channel per cell content (``observation="one_hot"``) and 2x512 hidden units, so the
+  Q-network generalises to rooms it has not seen;
+* 3-step TD targets.
+
+Only the options a user left unset are filled; an explicit flag always wins (``--gamma 0.99``,
+``--no-double-q``, ``--n-step 1``, ``--hidden 256``, ``--env-kwargs '{"observation": "rgb"}'``).
+
+Example:
+    >>> env_defaults("pbrl/Sokoban-Push-6x6-1-v0")["gamma"]
+    0.95
+    >>> env_defaults("CartPole-v1")
+    {}
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+from typing import Any
+
+__all__ = ["ENV_DEFAULTS", "env_defaults", "with_env_defaults"]
+
+#: Env id prefix -> ``TrainSpec`` field values (``env_kwargs`` as a dict, merged key by key).
+ENV_DEFAULTS: dict[str, dict[str, Any]] = {
+    "pbrl/Sokoban-": {
+        "gamma": 0.95,
+        "double_q": True,
+        "n_step": 3,
+        "hidden": 512,
+        "env_kwargs": {"observation": "one_hot"},
+    },
+}
+
+
+def env_defaults(env_id: str) -> dict[str, Any]:
+    """The defaults of the longest :data:`ENV_DEFAULTS` prefix that ``env_id`` starts with."""
+    matches = [p for p in ENV_DEFAULTS if env_id.startswith(p)]
+    return dict(ENV_DEFAULTS[max(matches, key=len)]) if matches else {}
+
+
+def with_env_defaults(spec: Any) -> tuple[Any, dict[str, Any]]:
+    """Fill the options of a ``TrainSpec`` that are unset (``None``) from :func:`env_defaults`.
+
+    Args:
+        spec: A :class:`agents.train.TrainSpec`.
+
+    Returns:
+        The completed spec and the values that were filled in (empty when none were).
+    """
+    defaults = env_defaults(spec.env)
+    filled: dict[str, Any] = {}
+    for name, value in defaults.items():
+        if name == "env_kwargs":
+            given = spec.make_kwargs()
+            extra = {k: v for k, v in value.items() if k not in given}
+            if extra:
+                filled[name] = extra
+        elif getattr(spec, name) is None:
+            filled[name] = value
+    if not filled:
+        return spec, filled
+    upd = dict(filled)
+    if "env_kwargs" in upd:
+        upd["env_kwargs"] = json.dumps({**spec.make_kwargs(), **upd["env_kwargs"]})
+    return replace(spec, **upd), filled

@@ -1,0 +1,39 @@
+import json
+
+import pytest
+
+from agents.presets import ENV_DEFAULTS, env_defaults, with_env_defaults
+from agents.train import TrainSpec
+
+
+@pytest.mark.parametrize("env_id", ["pbrl/Sokoban-Push-5x5-1-v0", "pbrl/Sokoban-Push-7x7-2-v0"])
+def test_sokoban_ids_get_the_sokoban_defaults(env_id):
+    assert env_defaults(env_id) == ENV_DEFAULTS["pbrl/Sokoban-"]
+
+
+def test_other_ids_get_nothing_and_their_spec_is_returned_unchanged():
+    spec = TrainSpec(env="CartPole-v1")
+    assert env_defaults("CartPole-v1") == {}
+    assert with_env_defaults(spec) == (spec, {})
+
+
+def test_unset_options_are_filled():
+    spec, filled = with_env_defaults(TrainSpec(env="pbrl/Sokoban-Push-6x6-1-v0"))
+    assert (spec.gamma, spec.double_q, spec.n_step, spec.hidden) == (0.95, True, 3, 512)
+    assert spec.make_kwargs() == {"observation": "one_hot"}
+    assert filled == ENV_DEFAULTS["pbrl/Sokoban-"]
+
+
+def test_explicit_options_win_and_env_kwargs_merge_key_by_key():
+    kwargs = json.dumps({"observation": "rgb", "step_penalty": -0.2})
+    given = TrainSpec(env="pbrl/Sokoban-Push-6x6-1-v0", gamma=0.99, double_q=False, hidden=128,
+                      env_kwargs=kwargs)  # fmt: skip
+    spec, filled = with_env_defaults(given)
+    assert (spec.gamma, spec.double_q, spec.n_step, spec.hidden) == (0.99, False, 3, 128)
+    assert spec.make_kwargs() == {"observation": "rgb", "step_penalty": -0.2}
+    assert filled == {"n_step": 3}
+    spec, filled = with_env_defaults(
+        TrainSpec(env="pbrl/Sokoban-Push-6x6-1-v0", env_kwargs='{"step_penalty": -0.2}')
+    )
+    assert spec.make_kwargs() == {"step_penalty": -0.2, "observation": "one_hot"}
+    assert filled["env_kwargs"] == {"observation": "one_hot"}

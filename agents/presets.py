@@ -1,17 +1,20 @@
 """Per-env defaults of ``pbrl-gym train``: settings an env needs that the generic defaults lack.
 
-The bundled Sokoban envs need four changes from the generic DQN defaults before any agent, the
+The bundled Sokoban envs need two changes from the generic DQN defaults before any agent, the
 true-reward DQN included, beats random play on new rooms at CPU budgets (``benchmarks/README.md``,
 "Sokoban and the discrete STAR agents"):
 
-* discount 0.95 (at 0.99 a wall bump is only about 0.2 worse than the best move, less than the
-  Q-network's errors) with Double DQN targets;
+* discount 0.95: at 0.99 a wall bump is only about 0.2 worse than the best move, less than the
+  Q-network's errors;
 * one input channel per cell content (``observation="one_hot"``) and 2x512 hidden units, so the
-  Q-network generalises to rooms it has not seen;
-* 3-step TD targets.
+  Q-network generalises to rooms it has not seen.
 
-Only the options a user left unset are filled; an explicit flag always wins (``--gamma 0.99``,
-``--no-double-q``, ``--n-step 1``, ``--hidden 256``, ``--env-kwargs '{"observation": "rgb"}'``).
+Double DQN and 3-step TD targets come with them because every benchmark of those settings used
+them (neither made a clear difference on its own).
+
+Only the options a user left unset are filled (``--paper-scale`` sets the widths, so then
+``hidden`` is not); an explicit flag always wins (``--gamma 0.99``, ``--no-double-q``,
+``--n-step 1``, ``--hidden 256``, ``--env-kwargs '{"observation": "rgb"}'``).
 
 Example:
     >>> env_defaults("pbrl/Sokoban-Push-6x6-1-v0")["gamma"]
@@ -63,6 +66,8 @@ def with_env_defaults(spec: Any) -> tuple[Any, dict[str, Any]]:
             extra = {k: v for k, v in value.items() if k not in given}
             if extra:
                 filled[name] = extra
+        elif name == "hidden" and spec.paper_scale:
+            continue  # --paper-scale sets the widths (2x1024)
         elif getattr(spec, name) is None:
             filled[name] = value
     if not filled:

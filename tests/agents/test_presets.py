@@ -37,3 +37,8 @@ def test_explicit_options_win_and_env_kwargs_merge_key_by_key():
     )
     assert spec.make_kwargs() == {"step_penalty": -0.2, "observation": "one_hot"}
     assert filled["env_kwargs"] == {"observation": "one_hot"}
+
+
+def test_paper_scale_keeps_its_widths():
+    spec, filled = with_env_defaults(TrainSpec(env="pbrl/Sokoban-Push-5x5-1-v0", paper_scale=True))
+    assert spec.hidden is None and "hidden" not in filled and spec.gamma == 0.95

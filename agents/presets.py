@@ -58,11 +58,10 @@ def with_env_defaults(spec: Any) -> tuple[Any, dict[str, Any]]:
     Returns:
         The completed spec and the values that were filled in (empty when none were).
     """
-    defaults = env_defaults(spec.env)
+    given = spec.make_kwargs()
     filled: dict[str, Any] = {}
-    for name, value in defaults.items():
+    for name, value in env_defaults(spec.env).items():
         if name == "env_kwargs":
-            given = spec.make_kwargs()
             extra = {k: v for k, v in value.items() if k not in given}
             if extra:
                 filled[name] = extra
@@ -74,5 +73,5 @@ def with_env_defaults(spec: Any) -> tuple[Any, dict[str, Any]]:
         return spec, filled
     upd = dict(filled)
     if "env_kwargs" in upd:
-        upd["env_kwargs"] = json.dumps({**spec.make_kwargs(), **upd["env_kwargs"]})
+        upd["env_kwargs"] = json.dumps({**given, **upd["env_kwargs"]})
     return replace(spec, **upd), filled

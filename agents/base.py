@@ -86,6 +86,12 @@ class AgentConfig:
     """Neighbour rank of the state-entropy reward."""
     log_every: int = 1000
     """Env steps between ``"train"`` logger events (averaged update info)."""
+    n_step: int = 1
+    """Steps of the backbone critics' TD targets (1: the one-step targets of Eq. (4)). With
+    ``n > 1`` the critics regress on ``sum_{i<n} gamma^i r_{t+i} + gamma^n V(s_{t+n})``
+    along the stored episode, uncorrected for the policy change. STAR's ``Q_xi`` keeps its
+    one-step in-distribution target (Eq. (9)), and pre-training's entropy reward stays
+    one-step."""
     normalize_reward: bool = True
     """Divide learned rewards by their std over the replay buffer (recomputed at every
     relabelling; no shift, so terminal states keep value 0). PMR bounds the learned reward's
@@ -95,7 +101,7 @@ class AgentConfig:
     def __post_init__(self) -> None:
         if self.backbone not in ("td3", "sac"):
             raise ConfigError(f"AgentConfig.backbone={self.backbone!r}: expected 'td3' or 'sac'.")
-        for name in ("buffer_size", "feedback_every", "knn_k", "log_every"):
+        for name in ("buffer_size", "feedback_every", "knn_k", "log_every", "n_step"):
             if getattr(self, name) < 1:
                 raise ConfigError(f"AgentConfig.{name}={getattr(self, name)}: expected >= 1.")
         for name in ("seed_steps", "pretrain_steps"):
@@ -367,25 +373,27 @@ class OffPolicyAgent:
             std = float(self.replay.reward[: self.replay.size].std())
             self.reward_scale = 1.0 / max(std, 1e-6)
 
-    def _sample(self, n: int) -> dict[str, torch.Tensor]:
-        batch = self.replay.sample(n, self.rng, self.device)
+    def _sample(self, n: int, n_step: int = 1) -> dict[str, torch.Tensor]:
+        gamma = self.backbone.cfg.gamma
+        batch = self.replay.sample(n, self.rng, self.device, n_step=n_step, gamma=gamma)
         if self.reward_scale != 1.0:
             batch["reward"] = batch["reward"] * self.reward_scale
         return batch
 
     def _update(self) -> None:
-        batch = self._sample(self.backbone.cfg.batch_size)
+        pretraining = self.cfg.learned_reward and not self.reward_learning_started
+        n_step = 1 if pretraining and self.cfg.pretrain_steps > 0 else self.cfg.n_step
+        batch = self._sample(self.backbone.cfg.batch_size, n_step)
         regularizer = None
         info: dict[str, float] = {}
-        pretraining = self.cfg.learned_reward and not self.reward_learning_started
         if pretraining and self.cfg.pretrain_steps > 0:
             particles = torch.from_numpy(self.replay.obs[: self.replay.size]).to(self.device)
             batch["reward"] = self.entropy(batch["next_obs"], particles)
         if self.conservative is not None and not pretraining:
             star_cfg = self.conservative.cfg
             if self.num_steps % star_cfg.update_every == 0:
-                xi_batch = batch
-                if star_cfg.batch_size != self.backbone.cfg.batch_size:
+                xi_batch = batch  # Eq. (9) needs one-step transitions
+                if star_cfg.batch_size != self.backbone.cfg.batch_size or n_step > 1:
                     xi_batch = self._sample(star_cfg.batch_size)
                 info.update(self.conservative.update(xi_batch))
             sigma = getattr(self.backbone, "policy_std", None)

@@ -93,7 +93,8 @@ def critic_loss(
     """Soft TD loss: ``y = r + gamma (1 - terminated) (min_j Q'_j(s', a') - alpha log pi(a'|s'))``.
 
     Args:
-        batch: ``obs (B, obs_dim)``, ``act``, ``reward (B,)``, ``next_obs``, ``terminated (B,)``.
+        batch: ``obs (B, obs_dim)``, ``act``, ``reward (B,)``, ``next_obs``, ``terminated (B,)``;
+            optional ``discount (B,)`` replaces ``gamma`` (``k``-step returns).
         nets: The SAC networks.
         cfg: Hyper-parameters.
         alpha: Scalar temperature.
@@ -102,7 +103,8 @@ def critic_loss(
     with torch.no_grad():
         next_a, next_logp, _ = nets.actor(batch["next_obs"], generator)
         next_v = nets.critic_target.min(batch["next_obs"], next_a) - alpha * next_logp
-        y = td_target(batch["reward"], next_v, batch["terminated"], cfg.gamma)
+        gamma = batch.get("discount", cfg.gamma)  # (B,) gamma^k for k-step batches
+        y = td_target(batch["reward"], next_v, batch["terminated"], gamma)
     q = nets.critic(batch["obs"], batch["act"])
     loss = (q - y).pow(2).mean(dim=1).sum()
     return loss, {

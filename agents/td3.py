@@ -112,7 +112,8 @@ def critic_loss(
 
     Args:
         batch: ``obs (B, obs_dim)``, ``act (B, act_dim)``, ``reward (B,)``, ``next_obs``,
-            ``terminated (B,)``.
+            ``terminated (B,)``; optional ``discount (B,)`` replaces ``gamma`` (``gamma^k`` of
+            ``k``-step returns, see ``ReplayBuffer.sample``).
         nets: The TD3 networks.
         cfg: Hyper-parameters.
         generator: Source of the smoothing noise.
@@ -123,7 +124,8 @@ def critic_loss(
         noise = (noise * cfg.policy_noise).clamp(-cfg.noise_clip, cfg.noise_clip)
         next_a = (next_a + noise).clamp(-1.0, 1.0)
         next_q = nets.critic_target.min(batch["next_obs"], next_a)
-        y = td_target(batch["reward"], next_q, batch["terminated"], cfg.gamma)
+        gamma = batch.get("discount", cfg.gamma)  # (B,) gamma^k for k-step batches
+        y = td_target(batch["reward"], next_q, batch["terminated"], gamma)
     q = nets.critic(batch["obs"], batch["act"])  # (2, B)
     loss = (q - y).pow(2).mean(dim=1).sum()
     return loss, {

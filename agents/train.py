@@ -113,8 +113,8 @@ class TrainSpec:
     """Discrete agents: Double DQN targets (the online network picks the next action); unset:
     off, on for Sokoban (:mod:`agents.presets`)."""
     n_step: int | None = None
-    """Discrete agents: steps of the DQN's TD target (default 1, the one-step target; 3 on
-    Sokoban)."""
+    """Steps of the critics' TD targets (default 1, the one-step target; 3 on Sokoban). For
+    the continuous agents it sets ``AgentConfig.n_step`` (STAR's ``Q_xi`` stays one-step)."""
     hidden: int | None = None
     """Hidden width override (two layers) for every network (512 on Sokoban)."""
     batch: int | None = None
@@ -228,21 +228,22 @@ def _with_noise(cfg: Any, spec: TrainSpec) -> Any:
 
 
 def _with_discount(cfg: Any, spec: TrainSpec) -> Any:
-    """Apply ``--gamma`` (every backbone), ``--double-q`` and ``--n-step`` (DQN-based agents
-    only)."""
+    """Apply ``--gamma`` (every backbone), ``--double-q`` (DQN-based agents only) and
+    ``--n-step``."""
     if spec.double_q and not hasattr(cfg, "dqn"):
         raise ConfigError(
             f"--double-q: Double DQN targets apply to the discrete agents (Discrete action "
             f"spaces); --algo {spec.algo} on this env is an actor-critic whose critics already "
             "take the minimum of two Q estimates. Drop --double-q."
         )
-    if spec.n_step is not None and not hasattr(cfg, "dqn"):
-        raise ConfigError(
-            f"--n-step={spec.n_step}: multi-step TD targets apply to the discrete agents "
-            f"(Discrete action spaces); --algo {spec.algo} on this env is an actor-critic with "
-            "one-step targets. Drop --n-step."
-        )
     changes: dict[str, Any] = {}
+    if spec.n_step is not None and not hasattr(cfg, "dqn"):
+        if "n_step" not in {f.name for f in fields(cfg)}:
+            raise ConfigError(
+                f"--n-step={spec.n_step}: --algo {spec.algo} has no multi-step TD targets "
+                f"({type(cfg).__name__} has no n_step field). Drop --n-step."
+            )
+        changes["n_step"] = spec.n_step
     for name in ("td3", "sac", "dqn"):
         sub = getattr(cfg, name, None)
         if sub is None:

@@ -141,10 +141,9 @@ def test_gamma_reaches_every_backbone_and_double_q_only_discrete_agents(tmp_path
     )
     rc = main(["train", "--env", "Pendulum-v1", "--steps", "60", "--out", str(tmp_path / "n"),
                *TINY, "--n-step", "3"])  # fmt: skip
-    assert rc == 2
-    assert "--n-step=3: multi-step TD targets apply to the discrete agents" in (
-        capsys.readouterr().err
-    )
+    assert rc == 0
+    agent_cfg = json.loads((tmp_path / "n" / "config.json").read_text())["agent_config"]
+    assert agent_cfg["n_step"] == 3
 
 
 def test_exploration_noise_flags_reach_td3_and_are_refused_elsewhere(tmp_path, capsys):

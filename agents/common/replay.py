@@ -111,22 +111,67 @@ class ReplayBuffer:
         return rng.integers(0, self.size, size=batch_size)
 
     def sample(
-        self, batch_size: int, rng: np.random.Generator, device: torch.device | str = "cpu"
+        self,
+        batch_size: int,
+        rng: np.random.Generator,
+        device: torch.device | str = "cpu",
+        n_step: int = 1,
+        gamma: float = 0.99,
     ) -> dict[str, torch.Tensor]:
         """A uniform batch as float tensors on ``device``.
 
+        With ``n_step > 1`` each sampled transition ``s_t`` is extended along its episode to
+        ``k = min(n_step, steps stored up to the episode's end)`` steps: ``reward`` becomes
+        ``sum_{i<k} gamma^i r_{t+i}``, ``next_obs`` and ``terminated`` are those of step
+        ``t+k-1``, and ``discount = gamma^k`` is added (the critics bootstrap with
+        ``reward + discount (1 - terminated) V(next_obs)``). ``next_act``/``next_valid`` stay
+        one-step (they serve STAR's in-distribution critic, which uses one-step batches).
+
         Returns:
             Dict with ``obs (B, obs_dim)``, ``act (B, act_dim)``, ``reward (B,)``,
-            ``next_obs``, ``next_act``, ``next_valid (B,)``, ``terminated (B,)`` (float 0/1) and
-            ``idx`` (int64 indices).
+            ``next_obs``, ``next_act``, ``next_valid (B,)``, ``terminated (B,)`` (float 0/1),
+            ``idx`` (int64 indices) and, when ``n_step > 1``, ``discount (B,)``.
         """
+        if int(n_step) < 1:
+            raise ConfigError(f"ReplayBuffer.sample: expected n_step >= 1, got {n_step}.")
         idx = self.sample_indices(batch_size, rng)
-        out = {
-            k: torch.as_tensor(getattr(self, k)[idx], dtype=torch.float32, device=device)
+        arrays = {
+            k: getattr(self, k)[idx]
             for k in ("obs", "act", "reward", "next_obs", "next_act", "next_valid", "terminated")
+        }
+        if n_step > 1:
+            reward, last, discount = self.n_step_returns(idx, int(n_step), gamma)
+            arrays.update(
+                reward=reward, next_obs=self.next_obs[last], terminated=self.terminated[last],
+                discount=discount,
+            )  # fmt: skip
+        out = {
+            k: torch.as_tensor(v, dtype=torch.float32, device=device) for k, v in arrays.items()
         }
         out["idx"] = torch.as_tensor(idx, device=device)
         return out
+
+    def n_step_returns(
+        self, idx: np.ndarray, n_step: int, gamma: float
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Discounted ``n_step`` reward sums from ``idx`` along each transition's episode.
+
+        A transition's successor is the next slot when ``next_valid`` says it was taken in the
+        same episode; the walk stops early at a terminal, truncated or latest transition.
+
+        Returns:
+            ``(reward (B,) float32, last (B,) indices of the final step, discount (B,) gamma^k)``.
+        """
+        cur = np.asarray(idx, np.int64).copy()
+        ret = self.reward[cur].astype(np.float64)
+        disc = np.full(cur.shape, float(gamma))
+        for _ in range(n_step - 1):
+            go = self.next_valid[cur]
+            nxt = np.where(go, (cur + 1) % self.capacity, cur)
+            ret += np.where(go, disc * self.reward[nxt], 0.0)
+            disc = np.where(go, disc * gamma, disc)
+            cur = nxt
+        return ret.astype(np.float32), cur, disc.astype(np.float32)
 
     def relabel(
         self, reward_fn: Callable[[np.ndarray, np.ndarray], np.ndarray], chunk: int = 4096

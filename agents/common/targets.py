@@ -28,7 +28,10 @@ def hard_update(target: nn.Module, source: nn.Module) -> None:
 
 
 def td_target(
-    reward: torch.Tensor, next_value: torch.Tensor, terminated: torch.Tensor, gamma: float
+    reward: torch.Tensor,
+    next_value: torch.Tensor,
+    terminated: torch.Tensor,
+    gamma: float | torch.Tensor,
 ) -> torch.Tensor:
     """One-step TD target ``r + gamma * (1 - terminated) * V(s')``.
 
@@ -39,7 +42,8 @@ def td_target(
         reward: ``(B,)``.
         next_value: ``(B,)`` value of the next state.
         terminated: ``(B,)`` 1.0 where the episode reached a terminal state.
-        gamma: Discount factor.
+        gamma: Discount factor, or ``(B,)`` per-transition discounts (``gamma^k`` of
+            ``k``-step returns).
 
     Returns:
         ``(B,)`` targets (no gradient is stopped here; callers compute them under ``no_grad``).

@@ -50,6 +50,25 @@ def test_schedule_feedback_rounds_and_relabel():
     assert agent.conservative is not None
 
 
+def test_n_step_targets_reach_the_critics_and_not_q_xi_or_pretraining():
+    agent = STAR(_env(), _cfg(STAR, n_step=3), seed=0)
+    seen = {"backbone": [], "xi": []}
+    backbone_update, xi_update = agent.backbone.update, agent.conservative.update
+    agent.backbone.update = lambda b, r=None: (seen["backbone"].append(b), backbone_update(b, r))[1]
+    agent.conservative.update = lambda b: (seen["xi"].append(b), xi_update(b))[1]
+    agent.learn(160)
+    pre, post = seen["backbone"][:49], seen["backbone"][50:]  # learn_start = 100
+    assert all("discount" not in b for b in pre)  # pre-training: one-step entropy reward
+    assert post and all("discount" in b for b in post)
+    gamma = agent.backbone.cfg.gamma
+    assert {round(float(d), 6) for b in post for d in b["discount"]} <= {
+        round(gamma**k, 6) for k in (1, 2, 3)
+    }
+    assert seen["xi"] and all("discount" not in b for b in seen["xi"])
+    with pytest.raises(ConfigError, match="n_step=0: expected >= 1"):
+        AgentConfig(n_step=0)
+
+
 def test_relabel_changes_rewards_after_feedback():
     env = _env()
     agent = PEBBLE(env, _cfg(PEBBLE), seed=0)

@@ -48,6 +48,48 @@ def test_wraparound_keeps_links():
     assert not buf.next_valid[1]  # step 6 ended the episode (truncated)
 
 
+class _AllIndices:
+    """An rng stand-in whose ``integers`` returns every index in order."""
+
+    def integers(self, low, high, size):
+        return np.arange(low, high)[:size]
+
+
+def test_n_step_returns_stop_at_episode_ends():
+    buf = ReplayBuffer(obs_dim=2, act_dim=1, capacity=100)
+    rows = _fill(buf, [(3, True), (4, False), (2, True)])  # reward of step t is t
+    g = 0.5
+    b = buf.sample(len(rows), _AllIndices(), n_step=3, gamma=g)
+    # episode 1 (steps 0-2, terminated), episode 2 (3-6, truncated), episode 3 (7-8, terminated)
+    want = {
+        0: (0 + g * 1 + g * g * 2, 3, 1.0, g**3), 1: (1 + g * 2, 3, 1.0, g**2), 2: (2, 3, 1.0, g),
+        3: (3 + g * 4 + g * g * 5, 6, 0.0, g**3), 4: (4 + g * 5 + g * g * 6, 7, 0.0, g**3),
+        5: (5 + g * 6, 7, 0.0, g**2), 6: (6, 7, 0.0, g), 7: (7 + g * 8, 9, 1.0, g**2),
+        8: (8, 9, 1.0, g),
+    }  # fmt: skip
+    for i, (ret, next_obs, term, disc) in want.items():
+        assert b["reward"][i].item() == pytest.approx(ret), i
+        assert b["next_obs"][i, 0].item() == next_obs, i
+        assert b["terminated"][i].item() == term, i
+        assert b["discount"][i].item() == pytest.approx(disc), i
+    # next_act / next_valid stay one-step (for the in-distribution critic)
+    assert b["next_act"][3, 0].item() == 4 and b["next_valid"][6].item() == 0
+    one = buf.sample(len(rows), _AllIndices())
+    assert "discount" not in one and one["reward"].tolist() == [float(t) for t, _, _ in rows]
+    with pytest.raises(ConfigError, match="expected n_step >= 1, got 0"):
+        buf.sample(2, np.random.default_rng(0), n_step=0)
+
+
+def test_n_step_returns_follow_links_across_the_wrap_and_stop_at_the_newest():
+    buf = ReplayBuffer(obs_dim=2, act_dim=1, capacity=5)
+    for t in range(7):  # one open episode; slots 0,1 hold steps 5,6, slot 4 holds step 4
+        buf.add(np.full(2, t), [t], float(t), np.full(2, t + 1), terminated=False,
+                truncated=False)  # fmt: skip
+    reward, last, disc = buf.n_step_returns(np.array([4, 0, 1]), 3, 1.0)
+    assert reward.tolist() == [4 + 5 + 6, 5 + 6, 6]  # step 6 is the newest: no successor yet
+    assert last.tolist() == [1, 1, 1] and disc.tolist() == [1.0, 1.0, 1.0]
+
+
 def test_end_episode_cuts_link():
     buf = ReplayBuffer(2, 1, 10)
     buf.add(np.zeros(2), [0.0], 0.0, np.ones(2), terminated=False, truncated=False)

@@ -145,9 +145,7 @@ class ReplayBuffer:
                 reward=reward, next_obs=self.next_obs[last], terminated=self.terminated[last],
                 discount=discount,
             )  # fmt: skip
-        out = {
-            k: torch.as_tensor(v, dtype=torch.float32, device=device) for k, v in arrays.items()
-        }
+        out = {k: torch.as_tensor(v, dtype=torch.float32, device=device) for k, v in arrays.items()}
         out["idx"] = torch.as_tensor(idx, device=device)
         return out
 

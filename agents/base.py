@@ -86,12 +86,6 @@ class AgentConfig:
     """Neighbour rank of the state-entropy reward."""
     log_every: int = 1000
     """Env steps between ``"train"`` logger events (averaged update info)."""
-    n_step: int = 1
-    """Steps of the backbone critics' TD targets (1: the one-step targets of Eq. (4)). With
-    ``n > 1`` the critics regress on ``sum_{i<n} gamma^i r_{t+i} + gamma^n V(s_{t+n})``
-    along the stored episode, uncorrected for the policy change. STAR's ``Q_xi`` keeps its
-    one-step in-distribution target (Eq. (9)), and pre-training's entropy reward stays
-    one-step."""
     normalize_reward: bool = True
     """Divide learned rewards by their std over the replay buffer (recomputed at every
     relabelling; no shift, so terminal states keep value 0). PMR bounds the learned reward's
@@ -101,7 +95,7 @@ class AgentConfig:
     def __post_init__(self) -> None:
         if self.backbone not in ("td3", "sac"):
             raise ConfigError(f"AgentConfig.backbone={self.backbone!r}: expected 'td3' or 'sac'.")
-        for name in ("buffer_size", "feedback_every", "knn_k", "log_every", "n_step"):
+        for name in ("buffer_size", "feedback_every", "knn_k", "log_every"):
             if getattr(self, name) < 1:
                 raise ConfigError(f"AgentConfig.{name}={getattr(self, name)}: expected >= 1.")
         for name in ("seed_steps", "pretrain_steps"):
@@ -142,7 +136,12 @@ class AgentConfig:
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> AgentConfig:
-        """Inverse of :meth:`to_dict` (tuples restored, unknown keys rejected)."""
+        """Inverse of :meth:`to_dict` (tuples restored, unknown keys rejected).
+
+        A TD3 config saved before ``TD3Config.n_step`` existed keeps its one-step targets.
+        """
+        if isinstance(d.get("td3"), dict) and "n_step" not in d["td3"]:
+            d = {**d, "td3": {**d["td3"], "n_step": 1}}
         return _from_dict(cls, d)
 
 
@@ -382,7 +381,8 @@ class OffPolicyAgent:
 
     def _update(self) -> None:
         pretraining = self.cfg.learned_reward and not self.reward_learning_started
-        n_step = 1 if pretraining and self.cfg.pretrain_steps > 0 else self.cfg.n_step
+        # the entropy reward of pre-training is per transition: one-step targets there
+        n_step = 1 if pretraining and self.cfg.pretrain_steps > 0 else self.backbone.cfg.n_step
         batch = self._sample(self.backbone.cfg.batch_size, n_step)
         regularizer = None
         info: dict[str, float] = {}

@@ -44,6 +44,9 @@ class SACConfig:
     """Adam learning rate of actor, critics and temperature."""
     gamma: float = 0.99
     """Discount factor."""
+    n_step: int = 1
+    """Steps of the critics' TD targets (1: PEBBLE's one-step soft target; ``n > 1`` sums
+    ``n`` discounted rewards along the stored episode and bootstraps ``gamma^n`` ahead)."""
     tau: float = 0.005
     """Polyak rate of the target critics."""
     init_temperature: float = 0.1
@@ -56,10 +59,10 @@ class SACConfig:
     """Critic updates per target-network update."""
 
     def __post_init__(self) -> None:
-        if self.batch_size < 1 or self.target_update_every < 1:
+        if self.batch_size < 1 or self.target_update_every < 1 or self.n_step < 1:
             raise ConfigError(
-                f"SACConfig: expected batch_size >= 1 and target_update_every >= 1; got "
-                f"{self.batch_size} and {self.target_update_every}."
+                f"SACConfig: expected batch_size, target_update_every and n_step >= 1; got "
+                f"{self.batch_size}, {self.target_update_every} and {self.n_step}."
             )
         if self.init_temperature <= 0:
             raise ConfigError(f"SACConfig.init_temperature={self.init_temperature}: expected > 0.")

@@ -44,6 +44,12 @@ class TD3Config:
     """Adam learning rate of actor and critics."""
     gamma: float = 0.99
     """Discount factor."""
+    n_step: int = 3
+    """Steps of the critics' TD targets: ``sum_{i<n} gamma^i r_{t+i} + gamma^n V(s_{t+n})``
+    along the stored episode (shorter at its end), uncorrected for the policy change, as in
+    DrQ-v2's DDPG. 1 gives Eq. (4)'s one-step target. On cheetah-run (100 labels, 3 seeds) 3
+    lifted STAR's training returns of the last 10k steps on every seed (see
+    ``benchmarks/README.md``). STAR's ``Q_xi`` keeps its one-step target (Eq. (9))."""
     tau: float = 0.005
     """Polyak rate of the target networks."""
     policy_noise: float = 0.2
@@ -69,7 +75,7 @@ class TD3Config:
     the action bounds."""
 
     def __post_init__(self) -> None:
-        for name in ("batch_size", "policy_delay"):
+        for name in ("batch_size", "policy_delay", "n_step"):
             if getattr(self, name) < 1:
                 raise ConfigError(f"TD3Config.{name}={getattr(self, name)}: expected >= 1.")
         if not 0.0 < self.gamma <= 1.0 or not 0.0 < self.tau <= 1.0:

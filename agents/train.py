@@ -113,8 +113,8 @@ class TrainSpec:
     """Discrete agents: Double DQN targets (the online network picks the next action); unset:
     off, on for Sokoban (:mod:`agents.presets`)."""
     n_step: int | None = None
-    """Steps of the critics' TD targets (default 1, the one-step target; 3 on Sokoban). For
-    the continuous agents it sets ``AgentConfig.n_step`` (STAR's ``Q_xi`` stays one-step)."""
+    """Steps of the critics' TD targets, for every backbone (defaults: 3 for TD3, 1 for SAC
+    and the DQNs, 3 on Sokoban; STAR's ``Q_xi`` stays one-step)."""
     hidden: int | None = None
     """Hidden width override (two layers) for every network (512 on Sokoban)."""
     batch: int | None = None
@@ -228,8 +228,8 @@ def _with_noise(cfg: Any, spec: TrainSpec) -> Any:
 
 
 def _with_discount(cfg: Any, spec: TrainSpec) -> Any:
-    """Apply ``--gamma`` (every backbone), ``--double-q`` (DQN-based agents only) and
-    ``--n-step``."""
+    """Apply ``--gamma`` and ``--n-step`` (every backbone) and ``--double-q`` (DQN-based agents
+    only)."""
     if spec.double_q and not hasattr(cfg, "dqn"):
         raise ConfigError(
             f"--double-q: Double DQN targets apply to the discrete agents (Discrete action "
@@ -237,13 +237,6 @@ def _with_discount(cfg: Any, spec: TrainSpec) -> Any:
             "take the minimum of two Q estimates. Drop --double-q."
         )
     changes: dict[str, Any] = {}
-    if spec.n_step is not None and not hasattr(cfg, "dqn"):
-        if "n_step" not in {f.name for f in fields(cfg)}:
-            raise ConfigError(
-                f"--n-step={spec.n_step}: --algo {spec.algo} has no multi-step TD targets "
-                f"({type(cfg).__name__} has no n_step field). Drop --n-step."
-            )
-        changes["n_step"] = spec.n_step
     for name in ("td3", "sac", "dqn"):
         sub = getattr(cfg, name, None)
         if sub is None:
@@ -251,7 +244,7 @@ def _with_discount(cfg: Any, spec: TrainSpec) -> Any:
         upd: dict[str, Any] = {} if spec.gamma is None else {"gamma": spec.gamma}
         if spec.double_q and name == "dqn":
             upd["double_q"] = True
-        if spec.n_step is not None and name == "dqn":
+        if spec.n_step is not None:
             upd["n_step"] = spec.n_step
         if upd:
             changes[name] = replace(sub, **upd)

@@ -140,10 +140,10 @@ def test_gamma_reaches_every_backbone_and_double_q_only_discrete_agents(tmp_path
         capsys.readouterr().err
     )
     rc = main(["train", "--env", "Pendulum-v1", "--steps", "60", "--out", str(tmp_path / "n"),
-               *TINY, "--n-step", "3"])  # fmt: skip
+               *TINY, "--n-step", "5"])  # fmt: skip
     assert rc == 0
     agent_cfg = json.loads((tmp_path / "n" / "config.json").read_text())["agent_config"]
-    assert agent_cfg["n_step"] == 3
+    assert agent_cfg["td3"]["n_step"] == 5 and agent_cfg["sac"]["n_step"] == 5
 
 
 def test_exploration_noise_flags_reach_td3_and_are_refused_elsewhere(tmp_path, capsys):

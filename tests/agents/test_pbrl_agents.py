@@ -10,6 +10,8 @@ import torch
 import agents
 from agents import PEBBLE, STAR, AgentConfig, SACTrue
 from agents.base import find_preference_env
+from agents.sac import SACConfig
+from agents.td3 import TD3Config
 from pbrl_gym import PreferenceEnv, ScriptedTeacher
 from pbrl_gym.errors import ConfigError, SpaceError
 
@@ -51,7 +53,8 @@ def test_schedule_feedback_rounds_and_relabel():
 
 
 def test_n_step_targets_reach_the_critics_and_not_q_xi_or_pretraining():
-    agent = STAR(_env(), _cfg(STAR, n_step=3), seed=0)
+    agent = STAR(_env(), _cfg(STAR), seed=0)
+    assert agent.backbone.cfg.n_step == 3  # TD3's default
     seen = {"backbone": [], "xi": []}
     backbone_update, xi_update = agent.backbone.update, agent.conservative.update
     agent.backbone.update = lambda b, r=None: (seen["backbone"].append(b), backbone_update(b, r))[1]
@@ -66,7 +69,17 @@ def test_n_step_targets_reach_the_critics_and_not_q_xi_or_pretraining():
     }
     assert seen["xi"] and all("discount" not in b for b in seen["xi"])
     with pytest.raises(ConfigError, match="n_step=0: expected >= 1"):
-        AgentConfig(n_step=0)
+        TD3Config(n_step=0)
+    with pytest.raises(ConfigError, match="n_step >= 1; got 256, 2 and 0"):
+        SACConfig(n_step=0)
+    assert PEBBLE(_env(), _cfg(PEBBLE), seed=0).backbone.cfg.n_step == 1
+
+
+def test_configs_saved_before_td3_n_step_keep_one_step_targets():
+    saved = AgentConfig().to_dict()
+    del saved["td3"]["n_step"]
+    assert AgentConfig.from_dict(saved).td3.n_step == 1
+    assert AgentConfig.from_dict(AgentConfig().to_dict()).td3.n_step == 3
 
 
 def test_relabel_changes_rewards_after_feedback():

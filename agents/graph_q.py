@@ -45,6 +45,7 @@ from typing import Any
 
 import numpy as np
 
+from agents.common.targets import n_step_walk
 from pbrl_gym.errors import ConfigError
 
 __all__ = ["GraphQConfig", "TransitionGraph"]
@@ -380,26 +381,18 @@ class TransitionGraph:
             raise ConfigError(f"TransitionGraph.sample: expected n_step >= 1, got {n_step}.")
         idx = rng.integers(0, self.size, size=batch_size)
         s, a = self.src[idx], self.act[idx]
-        gamma, cap = self.cfg.gamma, self.cfg.capacity
-        reward = self.transition_reward[idx].astype(np.float64)
-        last = idx.copy()
-        discount = np.full(batch_size, gamma)
-        newest = (self.pos - 1) % cap
-        going = np.ones(batch_size, bool)
-        for _ in range(int(n_step) - 1):
-            going &= ~self.episode_end[last] & (last != newest)
-            if not going.any():
-                break
-            last = np.where(going, (last + 1) % cap, last)
-            reward += np.where(going, discount * self.transition_reward[last], 0.0)
-            discount = np.where(going, discount * gamma, discount)
+        newest = (self.pos - 1) % self.cfg.capacity
+        reward, last, discount = n_step_walk(
+            idx, self.transition_reward, lambda i: ~self.episode_end[i] & (i != newest),
+            n_step, self.cfg.gamma, self.cfg.capacity,
+        )  # fmt: skip
         return {
             "obs": self.obs[s],
             "act": a,
-            "reward": reward.astype(np.float32),
+            "reward": reward,
             "next_obs": self.obs[self.dst[last]],
             "terminated": self.terminated[last],
-            "discount": discount.astype(np.float32),
+            "discount": discount,
             "qhat": self.q[s].astype(np.float32),
             "mask": self.mask[s],
         }

@@ -22,6 +22,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from agents.common.targets import n_step_walk
 from pbrl_gym.errors import ConfigError
 
 __all__ = ["ReplayBuffer"]
@@ -160,16 +161,9 @@ class ReplayBuffer:
         Returns:
             ``(reward (B,) float32, last (B,) indices of the final step, discount (B,) gamma^k)``.
         """
-        cur = np.asarray(idx, np.int64).copy()
-        ret = self.reward[cur].astype(np.float64)
-        disc = np.full(cur.shape, float(gamma))
-        for _ in range(n_step - 1):
-            go = self.next_valid[cur]
-            nxt = np.where(go, (cur + 1) % self.capacity, cur)
-            ret += np.where(go, disc * self.reward[nxt], 0.0)
-            disc = np.where(go, disc * gamma, disc)
-            cur = nxt
-        return ret.astype(np.float32), cur, disc.astype(np.float32)
+        return n_step_walk(
+            idx, self.reward, lambda i: self.next_valid[i], n_step, gamma, self.capacity
+        )
 
     def relabel(
         self, reward_fn: Callable[[np.ndarray, np.ndarray], np.ndarray], chunk: int = 4096

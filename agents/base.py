@@ -381,12 +381,13 @@ class OffPolicyAgent:
 
     def _update(self) -> None:
         pretraining = self.cfg.learned_reward and not self.reward_learning_started
-        # the entropy reward of pre-training is per transition: one-step targets there
-        n_step = 1 if pretraining and self.cfg.pretrain_steps > 0 else self.backbone.cfg.n_step
+        entropy_reward = pretraining and self.cfg.pretrain_steps > 0
+        # the entropy reward is per transition: one-step targets while it is in use
+        n_step = 1 if entropy_reward else self.backbone.cfg.n_step
         batch = self._sample(self.backbone.cfg.batch_size, n_step)
         regularizer = None
         info: dict[str, float] = {}
-        if pretraining and self.cfg.pretrain_steps > 0:
+        if entropy_reward:
             particles = torch.from_numpy(self.replay.obs[: self.replay.size]).to(self.device)
             batch["reward"] = self.entropy(batch["next_obs"], particles)
         if self.conservative is not None and not pretraining:

@@ -91,6 +91,9 @@ class TrainSpec:
     normalize_reward_inputs: bool = True
     """Standardise the reward model's unbounded input features by the labelled steps' mean and
     std (``--no-normalize-reward-inputs``: raw features, as PEBBLE)."""
+    reward_actions: bool = True
+    """Learn the reward of state and action, ``r(s, a)`` (PEBBLE's); ``--no-reward-actions``
+    learns a state-only ``r(s)`` (the action is masked out of the reward model's input)."""
     sampler: str = "disagreement"
     """Query sampler: ``disagreement`` (PEBBLE's, the default), ``uniform``, ``entropy`` or
     ``mixed`` (half of each round by disagreement, half uniform). With raw reward inputs STAR on
@@ -384,6 +387,7 @@ def train(spec: TrainSpec, resume: str | None = None) -> dict[str, float]:
             "queries_per_feedback": spec.queries_per_feedback,
             "reward_updates": spec.reward_updates,
             "normalize_inputs": spec.normalize_reward_inputs,
+            "action_inputs": spec.reward_actions,
         }  # fmt: skip
     env_spec = {"env_id": spec.env, "preference": preference, "seed": spec.seed}
     if env_kwargs:

@@ -48,8 +48,9 @@ class PreferenceEnv(gym.Wrapper, gym.utils.RecordConstructorArgs, PreferenceAPI)
         buffer_capacity: Steps kept for segment queries (oldest dropped).
         normalize_inputs: Standardise the reward model's unbounded input features (see
             :class:`~pbrl_gym.RewardModelConfig`); False feeds raw features.
+        action_inputs: Learn ``r(s, a)`` (True, PEBBLE's) or a state-only ``r(s)`` (False).
         reward_config: Full reward model configuration (overrides ensemble_size, margin,
-            reward_updates and normalize_inputs).
+            reward_updates, normalize_inputs and action_inputs).
 
     Example:
         >>> import gymnasium as gym
@@ -81,6 +82,7 @@ class PreferenceEnv(gym.Wrapper, gym.utils.RecordConstructorArgs, PreferenceAPI)
         seed: int | None = None,
         buffer_capacity: int = 100_000,
         normalize_inputs: bool = True,
+        action_inputs: bool = True,
         reward_config: RewardModelConfig | None = None,
     ) -> None:
         options = dict(
@@ -97,6 +99,7 @@ class PreferenceEnv(gym.Wrapper, gym.utils.RecordConstructorArgs, PreferenceAPI)
             seed=seed,
             buffer_capacity=buffer_capacity,
             normalize_inputs=normalize_inputs,
+            action_inputs=action_inputs,
             reward_config=reward_config,
         )
         gym.utils.RecordConstructorArgs.__init__(self, **options)

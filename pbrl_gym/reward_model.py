@@ -14,6 +14,13 @@ labels generalises poorly to new behaviour. Bounded features (images in ``[0, 1]
 encodings) are left as they are: a pixel that never changed in the labelled steps would
 otherwise be scaled by 100 when it does.
 
+State-only rewards: with ``RewardModelConfig(action_inputs=False)`` the action features are
+multiplied by zero after normalisation (and the matching first-layer rows are zeroed in the
+NumPy copy), so the learned reward is a function of the observation only. Where the task's reward
+depends on the state alone (locomotion speed, a goal distance), this removes a direction a
+deterministic actor can exploit: with ``r(s, a)`` fitted to a hundred labels, actions the labels
+never covered can score above every labelled one.
+
 Termination handling: a segment that reaches a terminal state is padded with an *absorbing state*
 (all-zero observation and action, absorbing flag 1) whose reward the model learns like any other
 step. Rewards handed to agents are the learned reward *minus the absorbing state's learned reward*
@@ -66,6 +73,10 @@ class RewardModelConfig:
     normalize_inputs: bool = True
     """Standardise the unbounded input features by the labelled steps' mean and std (see the
     module docs); False feeds raw features, as PEBBLE does."""
+    action_inputs: bool = True
+    """Feed the action to the reward network, ``r(s, a)`` (PEBBLE's). False learns a state-only
+    reward ``r(s)``: the action features are masked out of every member's input, so no policy
+    can raise its learned reward through the action alone (see the module docs)."""
 
     def __post_init__(self) -> None:
         if self.ensemble_size < 1:
@@ -74,6 +85,8 @@ class RewardModelConfig:
             raise ConfigError(f"hidden_sizes must be positive widths; got {self.hidden_sizes}")
         if not 0.0 <= self.margin < 0.5:
             raise ConfigError(f"margin must lie in [0, 0.5); got {self.margin}")
+        if not isinstance(self.action_inputs, bool):
+            raise ConfigError(f"action_inputs must be a bool; got {self.action_inputs!r}")
         if self.lr <= 0 or self.batch_size < 1 or self.epochs < 1:
             raise ConfigError(
                 f"lr > 0, batch_size >= 1 and epochs >= 1 required; got lr={self.lr}, "
@@ -184,6 +197,9 @@ class RewardModel:
         """Per-feature shift of the inputs (zeros until the first normalised training call)."""
         self.input_std = np.ones(self.in_dim, np.float32)
         """Per-feature scale of the inputs (ones until the first normalised training call)."""
+        self._input_mask = np.ones(self.in_dim, np.float32)
+        if not self.config.action_inputs:
+            self._input_mask[encoder.obs_dim : encoder.obs_dim + encoder.act_dim] = 0.0
         self._refresh_cache()
 
     # ------------------------------------------------------------------ inference
@@ -195,7 +211,9 @@ class RewardModel:
         m, d, h = w[0].shape
         # First layer of all members as one (D, M*H) matrix: a single GEMM for the ensemble,
         # the input normalisation folded in: ((x - mu) / sd) @ W = x @ (W / sd) - (mu / sd) @ W.
-        w0 = w[0].transpose(1, 0, 2).reshape(d, m * h) / self.input_std[:, None]
+        # Masked (state-only) action columns get zero weight, as in _forward.
+        scale = (self._input_mask / self.input_std)[:, None]
+        w0 = w[0].transpose(1, 0, 2).reshape(d, m * h) * scale
         self._np_w0 = np.ascontiguousarray(w0, dtype=np.float32)
         self._np_b0 = (self._np_b[0].reshape(1, m * h) - self.input_mean[None, :] @ w0).astype(
             np.float32
@@ -236,6 +254,7 @@ class RewardModel:
         Absorbing steps stay at zero normalised features (and flag 1), as they are unnormalised.
         """
         z = (x - torch.from_numpy(self.input_mean)) / torch.from_numpy(self.input_std)
+        z = z * torch.from_numpy(self._input_mask)
         flag = x[..., -1:]
         return self.net(torch.cat((z[..., :-1] * (1.0 - flag), flag), dim=-1))
 

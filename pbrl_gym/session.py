@@ -58,6 +58,7 @@ class PreferenceSession:
         buffer_capacity: int = 100_000,
         candidate_factor: int = 10,
         normalize_inputs: bool = True,
+        action_inputs: bool = True,
         reward_config: RewardModelConfig | None = None,
     ) -> None:
         check_supported(observation_space, action_space, who)
@@ -94,6 +95,7 @@ class PreferenceSession:
                 margin=margin,
                 epochs=reward_updates,
                 normalize_inputs=normalize_inputs,
+                action_inputs=action_inputs,
             )
         self.reward_model = RewardModel(self.encoder, reward_config, seed=seed)
         self.segments = SegmentBuffer(

@@ -59,6 +59,7 @@ class PreferenceVectorEnv(VectorWrapper, PreferenceAPI):
         seed: int | None = None,
         buffer_capacity: int = 100_000,
         normalize_inputs: bool = True,
+        action_inputs: bool = True,
         reward_config: RewardModelConfig | None = None,
     ) -> None:
         if not isinstance(env, VectorEnv):
@@ -91,6 +92,7 @@ class PreferenceVectorEnv(VectorWrapper, PreferenceAPI):
             seed=seed,
             buffer_capacity=buffer_capacity,
             normalize_inputs=normalize_inputs,
+            action_inputs=action_inputs,
             reward_config=reward_config,
         )
         self._obs_feat: np.ndarray | None = None

@@ -264,3 +264,19 @@ def test_sokoban_runs_get_the_sokoban_defaults_unless_a_flag_says_otherwise(tmp_
     assert (dqn["gamma"], dqn["double_q"], dqn["n_step"]) == (0.99, False, 1)
     assert dqn["hidden_sizes"] == [16, 16] and meta["env_defaults"] == {}
     assert "defaults applied" not in capsys.readouterr().err
+
+
+def test_state_only_reward_flag_reaches_the_model_and_survives_a_resume(tmp_path):
+    import agents
+
+    out = tmp_path / "run"
+    args = ["train", "--env", "Pendulum-v1", "--steps", "60", "--out", str(out), *TINY]
+    assert main([*args, "--no-reward-actions"]) == 0
+    assert not agents.load(out / "checkpoint.pt").pref_env.reward_model.config.action_inputs
+    assert main(["train", "--resume", str(out), "--steps", "80", "--no-progress"]) == 0
+    assert not agents.load(out / "checkpoint.pt").pref_env.reward_model.config.action_inputs
+    # Checkpoints written before the option existed learned r(s, a).
+    ckpt = torch.load(out / "checkpoint.pt", weights_only=False)
+    del ckpt["env_spec"]["preference"]["action_inputs"]
+    torch.save(ckpt, tmp_path / "old.pt")
+    assert agents.load(tmp_path / "old.pt").pref_env.reward_model.config.action_inputs

@@ -157,3 +157,39 @@ def test_normalisation_statistics_and_the_folded_fast_path():
     assert (restored.input_mean == 0).all() and (restored.input_std == 1).all()
     restored.load_state_dict(state)
     np.testing.assert_array_equal(restored.predict(obs, act), model.predict(obs, act))
+
+
+def test_state_only_reward_ignores_the_action_on_both_paths():
+    # Labels that depend on the action alone: r(s, a) can fit them, r(s) cannot.
+    rng = np.random.default_rng(0)
+    n, t = 64, 6
+    obs = rng.uniform(-1, 1, (2, n, t, 3)).astype(np.float32)
+    act = rng.uniform(-1, 1, (2, n, t, 2)).astype(np.float32)
+    labels = (act[1, ..., 0].sum(1) > act[0, ..., 0].sum(1)).astype(np.float32)
+    absorbing = np.zeros((n, t), bool)
+    pairs = PairTensors(
+        torch.from_numpy(step_features(obs[0], act[0], absorbing)),
+        torch.from_numpy(step_features(obs[1], act[1], absorbing)),
+        torch.from_numpy(labels),
+    )
+    for action_inputs in (True, False):
+        cfg = RewardModelConfig(hidden_sizes=(32, 32), early_stop_accuracy=None, epochs=150,
+                                lr=3e-3, action_inputs=action_inputs)  # fmt: skip
+        model = RewardModel(ENC, cfg, seed=0)
+        model.train(pairs)
+        o = rng.uniform(-1, 1, (50, 3)).astype(np.float32)
+        a, b = rng.uniform(-1, 1, (2, 50, 2)).astype(np.float32)
+        # The fast NumPy path (folded normalisation) and the torch path agree.
+        np.testing.assert_allclose(model.predict(o, a), model.relabel(o, a), atol=1e-5)
+        np.testing.assert_allclose(model.predict(o[:1], a[:1]), model.relabel(o[:1], a[:1]),
+                                   atol=1e-5)  # fmt: skip
+        moved = np.abs(model.predict(o, a) - model.predict(o, b)).max()
+        if action_inputs:  # it learned the labels' rule: reward rises with action 0
+            assert np.corrcoef(model.predict(o, a), a[:, 0])[0, 1] > 0.5
+        else:
+            assert moved == 0.0
+
+
+def test_action_inputs_must_be_a_bool():
+    with pytest.raises(ConfigError, match="action_inputs must be a bool"):
+        RewardModelConfig(action_inputs="no")

@@ -16,10 +16,10 @@ otherwise be scaled by 100 when it does.
 
 State-only rewards: with ``RewardModelConfig(action_inputs=False)`` the action features are
 multiplied by zero after normalisation (and the matching first-layer rows are zeroed in the
-NumPy copy), so the learned reward is a function of the observation only. Where the task's reward
-depends on the state alone (locomotion speed, a goal distance), this removes a direction a
-deterministic actor can exploit: with ``r(s, a)`` fitted to a hundred labels, actions the labels
-never covered can score above every labelled one.
+NumPy copy), so the learned reward is a function of the observation only. It suits tasks whose
+reward depends on the state alone (locomotion speed, a goal distance): the reward then cannot rate
+an action the labels never covered above the labelled ones. On dm_control cheetah-run with 100
+labels it left STAR's and PEBBLE's returns within their seed spread (``benchmarks/README.md``).
 
 Termination handling: a segment that reaches a terminal state is padded with an *absorbing state*
 (all-zero observation and action, absorbing flag 1) whose reward the model learns like any other

@@ -160,7 +160,7 @@ def test_normalisation_statistics_and_the_folded_fast_path():
 
 
 def test_state_only_reward_ignores_the_action_on_both_paths():
-    # Labels that depend on the action alone: r(s, a) can fit them, r(s) cannot.
+    # Labels that depend on the action alone: r(s, a) can learn their rule, r(s) cannot.
     rng = np.random.default_rng(0)
     n, t = 64, 6
     obs = rng.uniform(-1, 1, (2, n, t, 3)).astype(np.float32)

@@ -369,8 +369,12 @@ class OffPolicyAgent:
         model = self.pref_env.reward_model
         self.replay.relabel(lambda o, a: model.relabel(o, self.to_env_action(a)), chunk=65536)
         if self.cfg.normalize_reward and self.replay.size > 1:
-            std = float(self.replay.reward[: self.replay.size].std())
-            self.reward_scale = 1.0 / max(std, 1e-6)
+            self.rescale_reward()
+
+    def rescale_reward(self) -> None:
+        """Set :attr:`reward_scale` so that sampled rewards have std 1 over the replay buffer."""
+        std = float(self.replay.reward[: self.replay.size].std())
+        self.reward_scale = 1.0 / max(std, 1e-6)
 
     def _sample(self, n: int, n_step: int = 1) -> dict[str, torch.Tensor]:
         gamma = self.backbone.cfg.gamma

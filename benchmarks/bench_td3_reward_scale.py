@@ -26,8 +26,8 @@ _update = base.OffPolicyAgent._update
 def _rescaled_update(self: base.OffPolicyAgent) -> None:
     t = self.num_steps
     if not self.cfg.learned_reward and t >= START and t % EVERY == 0:
-        std = float(self.replay.reward[: self.replay.size].std())
-        self.reward_scale = 1.0 / max(std, 1e-6)
+        self.rescale_reward()
+        std = 1.0 / self.reward_scale
         print(f"step {t}: true-reward std {std:.4f}, scale {self.reward_scale:.2f}", flush=True)
     _update(self)
 

@@ -16,23 +16,10 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-import gymnasium as gym
+from benchmarks.bench_reward_learning import run
+from pbrl_gym import RewardModelConfig, ScriptedTeacher
 
-from pbrl_gym import PreferenceEnv, RewardModelConfig, ScriptedTeacher
-from pbrl_gym.evaluation import collect_rollouts, reward_agreement
-
-
-def run(margin: float, early_stop: float | None, seed: int) -> dict[str, float]:
-    config = RewardModelConfig(margin=margin, early_stop_accuracy=early_stop)
-    teacher = ScriptedTeacher(seed=seed)
-    env = PreferenceEnv(gym.make("Hopper-v5"), segment_length=25, teacher=teacher,
-                        max_feedback=100, reward_config=config, seed=seed)  # fmt: skip
-    collect_rollouts(env, episodes=10, seed=seed)
-    for _ in range(10):
-        collect_rollouts(env, episodes=3, seed=100 + env.num_feedback + 1000 * seed)
-        env.request_feedback(10)
-    held_out = collect_rollouts(gym.make("Hopper-v5"), episodes=8, seed=10_000)
-    return reward_agreement(env.reward_model, held_out, segment_length=10, pairs=2000, seed=0)
+SCHEDULE = {"rounds": 10, "per_round": 10, "episodes": 3}
 
 
 def main() -> None:
@@ -40,7 +27,9 @@ def main() -> None:
     for margin in (0.05, 0.0):
         for early_stop in (0.97, None):
             name = f"margin {margin}, early stop {early_stop}"
-            figures[name] = [run(margin, early_stop, seed) for seed in (0, 1)]
+            config = RewardModelConfig(margin=margin, early_stop_accuracy=early_stop)
+            fits = [run(ScriptedTeacher(seed=s), config, seed=s, **SCHEDULE) for s in (0, 1)]
+            figures[name] = fits
             cells = " ".join(f"{f['pearson']:.3f}/{f['preference_accuracy']:.3f}"
                              for f in figures[name])  # fmt: skip
             print(f"{name:32s} pearson/preference accuracy, seeds 0 and 1: {cells}", flush=True)

@@ -27,24 +27,36 @@ class FlippedTeacher(ScriptedTeacher):
         return 1.0 - super().label(batch)
 
 
-def run(teacher: ScriptedTeacher, margin: float, normalize: bool = True) -> dict[str, float]:
-    config = RewardModelConfig(margin=margin, normalize_inputs=normalize)
-    env = PreferenceEnv(gym.make("Hopper-v5"), segment_length=25, teacher=teacher,
-                        max_feedback=200, reward_config=config, seed=0)  # fmt: skip
-    collect_rollouts(env, episodes=10, seed=0)
-    for _ in range(4):
-        collect_rollouts(env, episodes=5, seed=100 + env.num_feedback)
-        env.request_feedback(50)
+def run(
+    teacher: ScriptedTeacher,
+    config: RewardModelConfig,
+    rounds: int = 4,
+    per_round: int = 50,
+    episodes: int = 5,
+    seed: int = 0,
+) -> dict[str, float]:
+    """Held-out agreement after ``rounds`` feedback rounds of ``per_round`` labels, each after
+    ``episodes`` new random-policy episodes (10 before the first)."""
+    env = PreferenceEnv(
+        gym.make("Hopper-v5"), segment_length=25, teacher=teacher,
+        max_feedback=rounds * per_round, reward_config=config, seed=seed,
+    )  # fmt: skip
+    collect_rollouts(env, episodes=10, seed=seed)
+    for _ in range(rounds):
+        collect_rollouts(env, episodes=episodes, seed=100 + env.num_feedback + 1000 * seed)
+        env.request_feedback(per_round)
     held_out = collect_rollouts(gym.make("Hopper-v5"), episodes=8, seed=10_000)
     return reward_agreement(env.reward_model, held_out, segment_length=10, pairs=2000, seed=0)
 
 
 def main() -> None:
     figures = {
-        "pmr (margin 0.05)": run(ScriptedTeacher(seed=0), 0.05),
-        "bradley-terry (margin 0)": run(ScriptedTeacher(seed=0), 0.0),
-        "flipped labels": run(FlippedTeacher(seed=0), 0.05),
-        "pmr, raw inputs": run(ScriptedTeacher(seed=0), 0.05, normalize=False),
+        "pmr (margin 0.05)": run(ScriptedTeacher(seed=0), RewardModelConfig(margin=0.05)),
+        "bradley-terry (margin 0)": run(ScriptedTeacher(seed=0), RewardModelConfig(margin=0.0)),
+        "flipped labels": run(FlippedTeacher(seed=0), RewardModelConfig(margin=0.05)),
+        "pmr, raw inputs": run(
+            ScriptedTeacher(seed=0), RewardModelConfig(margin=0.05, normalize_inputs=False)
+        ),
     }
     for name, fig in figures.items():
         print(f"{name:26s} pearson={fig['pearson']:.3f} "

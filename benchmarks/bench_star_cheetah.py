@@ -6,6 +6,11 @@ Every (algo, seed) is one ``pbrl-gym train`` run in its own process (one torch t
 ``--jobs`` of them run at once. Results (per-run ``eval.json`` and an aggregate JSON) go to
 ``--out``; the table is printed and saved next to it as Markdown.
 
+``--also DIR`` (repeatable) reads runs missing from ``--out`` from other result folders, so
+seeds made at different times aggregate into one table without copying them;
+``--also ALGO=DIR`` reads only that algorithm's runs from ``DIR`` (e.g. when ``DIR`` holds runs
+of the same algorithm made with other flags).
+
 An algorithm ``name:sampler`` runs ``--algo name --sampler sampler`` (folder ``name-sampler-sK``),
 e.g. ``star:uniform`` for STAR on TD3 with uniform queries.
 
@@ -45,17 +50,20 @@ def _dir(algo: str, seed: int) -> str:
 
 def _table(results: dict, ref: str | None) -> str:
     lines = ["| method | seeds | final true return (mean +- std) | normalised (/ sac-true) | "
+             "training episodes, last 10% of steps (mean +- std) | "
              "Q overestimation vs learned-reward return | s / 1k steps |",
-             "|---|---|---|---|---|---|"]  # fmt: skip
+             "|---|---|---|---|---|---|---|"]  # fmt: skip
     ref_mean = np.mean(results[ref]["returns"]) if ref in results else None
     for algo, r in results.items():
         rets = np.asarray(r["returns"])
         norm = f"{rets.mean() / ref_mean:.3f}" if ref_mean and algo != ref else "-"
         over = [o for o in r["overestimation"] if o is not None]
         over_s = f"{np.mean(over):+.1f}%" if over else "-"
+        late = np.asarray([x for x in r["train_late"] if x is not None])
+        late_s = f"{late.mean():.1f} +- {late.std():.1f}" if late.size else "-"
         lines.append(
             f"| {algo} | {len(rets)} | {rets.mean():.1f} +- {rets.std():.1f} | {norm} | "
-            f"{over_s} | {np.mean(r['sec_per_1k']):.1f} |"
+            f"{late_s} | {over_s} | {np.mean(r['sec_per_1k']):.1f} |"
         )
     return "\n".join(lines)
 
@@ -82,6 +90,38 @@ def _q_curve_table(results: dict) -> str:
     return "\n".join(lines)
 
 
+def _late_training_return(rows: list[dict], steps: float) -> float | None:
+    """Mean true return of the training episodes that ended in the last 10% of ``steps``
+    (exploration on; less noisy than the final evaluation of one policy)."""
+    late = [x["return_true"] for x in rows
+            if x.get("event") == "episode" and x["step"] > 0.9 * steps]  # fmt: skip
+    return float(np.mean(late)) if late else None
+
+
+def _parse_also(entries: list[str]) -> list[tuple[str | None, str]]:
+    """``--also`` entries as ``(algo or None, folder)``; ``ALGO=DIR`` keeps ``DIR`` to ``ALGO``."""
+    out = []
+    for e in entries:
+        algo, sep, d = e.partition("=")
+        algo, d = (algo, d) if sep else (None, e)
+        if not os.path.isdir(d):
+            raise SystemExit(
+                f"--also expects DIR or ALGO=DIR with an existing result folder, got {e!r}"
+            )
+        out.append((algo, d))
+    return out
+
+
+def _find_run(dirs: list[tuple[str | None, str]], algo: str, seed: int) -> str | None:
+    """First of ``dirs`` (``(algo or None, folder)``) holding a finished run of ``algo`` and
+    ``seed`` (its ``eval.json``)."""
+    for only, root in dirs:
+        d = os.path.join(root, _dir(algo, seed))
+        if only in (None, algo) and os.path.exists(os.path.join(d, "eval.json")):
+            return d
+    return None
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--env", default="dm_control/cheetah-run-v0")
@@ -97,19 +137,25 @@ def main(argv: list[str] | None = None) -> int:
                    help="do not rerun runs whose eval.json exists (aggregate them)")  # fmt: skip
     p.add_argument("--report-only", action="store_true",
                    help="run nothing; aggregate the runs found in --out")  # fmt: skip
+    p.add_argument("--also", action="append", default=[], metavar="DIR",
+                   help="another result folder (DIR, or ALGO=DIR for one algorithm's runs) to "
+                        "read runs from that --out lacks; repeatable, nothing found there is "
+                        "rerun")  # fmt: skip
     args = p.parse_args(argv)
     algos, seeds = args.algos.split(","), [int(s) for s in args.seeds.split(",")]
     extra = args.extra.split() if args.extra else []
     if args.feedback_every:
         extra += ["--feedback-every", str(args.feedback_every)]
+    also = _parse_also(args.also)
     os.makedirs(args.out, exist_ok=True)
     queue = [(a, s) for s in seeds for a in algos]
     if args.report_only:
         queue = []
-    elif args.skip_existing:
-        done = {(a, s) for a, s in queue
-                if os.path.exists(os.path.join(args.out, _dir(a, s), "eval.json"))}  # fmt: skip
-        queue = [q for q in queue if q not in done]
+    else:
+        found = {(a, s) for a, s in queue if _find_run(also, a, s)}
+        if args.skip_existing:
+            found |= {(a, s) for a, s in queue if _find_run([(None, args.out)], a, s)}
+        queue = [q for q in queue if q not in found]
     running: list = []
     t0 = time.time()
     while queue or running:
@@ -128,16 +174,26 @@ def main(argv: list[str] | None = None) -> int:
     results: dict = {}
     for a in algos:
         for s in seeds:
-            d = os.path.join(args.out, _dir(a, s))
-            path = os.path.join(d, "eval.json")
-            if not os.path.exists(path):
-                print(f"missing {path}; see {d}.log")
+            d = _find_run([(None, args.out), *also], a, s)
+            if d is None:
+                d = os.path.join(args.out, _dir(a, s))
+                print(f"missing {os.path.join(d, 'eval.json')}; see {d}.log")
                 continue
-            ev = json.load(open(path))
+            ev = json.load(open(os.path.join(d, "eval.json")))
             rows = [json.loads(x) for x in open(os.path.join(d, "metrics.jsonl"))]
             r = results.setdefault(
-                a, {"returns": [], "overestimation": [], "sec_per_1k": [], "q_curve": []}
+                a,
+                {
+                    "returns": [],
+                    "overestimation": [],
+                    "sec_per_1k": [],
+                    "q_curve": [],
+                    "train_late": [],
+                    "runs": [],
+                },
             )
+            r["runs"].append(d)
+            r["train_late"].append(_late_training_return(rows, ev["steps"]))
             r["q_curve"].append({
                 str(x["step"]): (x["q/estimate"], x["q/learned_discounted"]) for x in rows
                 if x.get("event") == "eval" and "q/learned_discounted" in x
@@ -153,6 +209,8 @@ def main(argv: list[str] | None = None) -> int:
                   "evaluations, the last one 5 episodes):\n\n" + curve)  # fmt: skip
     header = (f"{args.env}, {args.steps} steps, {args.feedback} labels, seeds {args.seeds}, "
               f"extra flags: {' '.join(extra) or '-'}")  # fmt: skip
+    if args.also:
+        header += f"; runs missing from {args.out} read from {', '.join(args.also)}"
     print(header + "\n\n" + table)
     with open(os.path.join(args.out, "summary.json"), "w") as f:
         json.dump({"header": header, "results": results}, f, indent=2)

@@ -151,11 +151,9 @@ def main(argv: list[str] | None = None) -> int:
     queue = [(a, s) for s in seeds for a in algos]
     if args.report_only:
         queue = []
-    else:
-        found = {(a, s) for a, s in queue if _find_run(also, a, s)}
-        if args.skip_existing:
-            found |= {(a, s) for a, s in queue if _find_run([(None, args.out)], a, s)}
-        queue = [q for q in queue if q not in found]
+    else:  # a run found in --also (or, with --skip-existing, in --out) is not rerun
+        done = ([(None, args.out)] if args.skip_existing else []) + also
+        queue = [(a, s) for a, s in queue if _find_run(done, a, s) is None]
     running: list = []
     t0 = time.time()
     while queue or running:

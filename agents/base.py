@@ -298,7 +298,8 @@ class OffPolicyAgent:
             if t < cfg.seed_steps:
                 a = self.rng.uniform(-1.0, 1.0, self.act_dim).astype(np.float32)
             else:
-                a = self.backbone.act(self._obs)
+                pretraining = cfg.learned_reward and not self.reward_learning_started
+                a = self.backbone.act(self._obs, pretraining=pretraining)
             next_obs, r, terminated, truncated, info = env.step(self.to_env_action(a))
             next_obs = np.asarray(next_obs, np.float32).reshape(-1)
             true_r = float(info.get("true_reward", r))

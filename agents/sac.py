@@ -200,8 +200,13 @@ class SAC:
         """Nothing to restart: SAC samples its actions independently at every step."""
 
     @torch.no_grad()
-    def act(self, obs: np.ndarray, deterministic: bool = False) -> np.ndarray:
-        """Action in ``[-1, 1]^act_dim`` for ``obs (obs_dim,)`` or ``(B, obs_dim)``."""
+    def act(
+        self, obs: np.ndarray, deterministic: bool = False, pretraining: bool = False
+    ) -> np.ndarray:
+        """Action in ``[-1, 1]^act_dim`` for ``obs (obs_dim,)`` or ``(B, obs_dim)``.
+
+        ``pretraining`` is accepted for the backbone interface and ignored: SAC's policy sets
+        its own spread, in pre-training as after it."""
         o = torch.as_tensor(obs, dtype=torch.float32, device=self.device)
         action, _, mean = self.nets.actor(o, self.generator)
         return (mean if deterministic else action).cpu().numpy().astype(np.float32)

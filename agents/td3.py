@@ -58,6 +58,12 @@ class TD3Config:
     """Clip of the target-policy smoothing noise."""
     exploration_noise: float = 0.1
     """Per-step std of the exploration noise; also the std of STAR's Gaussian policy view."""
+    pretrain_noise: float | None = None
+    """Per-step std of the exploration noise while the agent pre-trains on the state-entropy
+    reward (before reward learning starts); None: ``exploration_noise``. Only the executed
+    actions change: STAR's Gaussian policy view keeps ``exploration_noise``. With 0.1 the
+    pre-trained TD3 actor can leave dm_control's cheetah nearly still, so the first feedback
+    rounds compare segments that barely differ (see ``benchmarks/README.md``)."""
     noise_exponent: float = 0.0
     """Spectral exponent of the exploration noise: 0 white (i.i.d. Gaussian, TD3's original and
     the default), 1 pink, 2 red. Colored noise keeps the per-step ``N(0, std^2)`` marginal but
@@ -87,6 +93,11 @@ class TD3Config:
             raise ConfigError(
                 f"TD3Config: expected noise_exponent >= 0 and noise_seq_len >= 2; got "
                 f"noise_exponent={self.noise_exponent}, noise_seq_len={self.noise_seq_len}."
+            )
+        if self.pretrain_noise is not None and self.pretrain_noise <= 0.0:
+            raise ConfigError(
+                f"TD3Config.pretrain_noise={self.pretrain_noise}: expected > 0, or None to "
+                "pre-train with exploration_noise."
             )
         if self.exploration_noise <= 0.0:
             raise ConfigError(
@@ -223,18 +234,24 @@ class TD3:
         self.noise.reset(self.cfg.noise_seq_len or horizon)
 
     @torch.no_grad()
-    def act(self, obs: np.ndarray, deterministic: bool = False) -> np.ndarray:
+    def act(
+        self, obs: np.ndarray, deterministic: bool = False, pretraining: bool = False
+    ) -> np.ndarray:
         """Action in ``[-1, 1]^act_dim`` for ``obs (obs_dim,)`` or ``(B, obs_dim)``.
 
         A single observation takes the next step of the (colored) noise stream; a batch, which
-        has no single time line, gets i.i.d. Gaussian noise of the same std per row."""
+        has no single time line, gets i.i.d. Gaussian noise of the same std per row. With
+        ``pretraining`` the noise is scaled to ``pretrain_noise`` (same random draws)."""
         o = torch.as_tensor(obs, dtype=torch.float32, device=self.device)
         a = self.nets.actor(o).cpu().numpy()
         if not deterministic:
+            scale = 1.0
+            if pretraining and self.cfg.pretrain_noise is not None:
+                scale = self.cfg.pretrain_noise / self.cfg.exploration_noise
             if a.ndim == 1:
-                a = a + self.noise.sample()
+                a = a + scale * self.noise.sample()
             else:
-                a = a + self.rng.normal(0.0, self.cfg.exploration_noise, size=a.shape)
+                a = a + scale * self.rng.normal(0.0, self.cfg.exploration_noise, size=a.shape)
         return np.clip(a, -1.0, 1.0).astype(np.float32)
 
     @torch.no_grad()

@@ -107,6 +107,9 @@ class TrainSpec:
     """STAR soft-max temperature override."""
     exploration_noise: float | None = None
     """TD3 backbones: per-step std of the exploration noise (default 0.1)."""
+    pretrain_noise: float | None = None
+    """TD3 backbones: std of the exploration noise during state-entropy pre-training only
+    (default: the exploration noise); STAR's policy view keeps ``exploration_noise``."""
     noise_exponent: float | None = None
     """TD3 backbones: spectral exponent of the exploration noise (0 white, the default; 1 pink)."""
     gamma: float | None = None
@@ -215,8 +218,13 @@ def _agent_config(cls: type, spec: TrainSpec, overrides: dict[str, Any]) -> Any:
 
 
 def _with_noise(cfg: Any, spec: TrainSpec) -> Any:
-    """Apply ``--exploration-noise`` / ``--noise-exponent``; they exist for TD3 backbones only."""
-    pairs = (("exploration_noise", spec.exploration_noise), ("noise_exponent", spec.noise_exponent))
+    """Apply ``--exploration-noise`` / ``--pretrain-noise`` / ``--noise-exponent``; they exist for
+    TD3 backbones only."""
+    pairs = (
+        ("exploration_noise", spec.exploration_noise),
+        ("pretrain_noise", spec.pretrain_noise),
+        ("noise_exponent", spec.noise_exponent),
+    )
     noise = {k: v for k, v in pairs if v is not None}
     if not noise:
         return cfg

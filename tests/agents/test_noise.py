@@ -99,6 +99,27 @@ def test_td3_explores_with_white_noise_by_default_and_pink_on_request():
     assert _lag1(pink[None]) > 0.4 and abs(_lag1(white[None])) < 0.1
 
 
+def test_pretrain_noise_rescales_the_same_draws_while_pretraining_only():
+    cfg = TD3Config(hidden_sizes=(8,), exploration_noise=0.05, pretrain_noise=0.2)
+    o = np.zeros(2, np.float32)
+    a, b = TD3(2, 1, cfg, seed=0), TD3(2, 1, cfg, seed=0)
+    mean = a.act(o, deterministic=True)
+    pre = np.stack([a.act(o, pretraining=True) - mean for _ in range(4000)])[:, 0]
+    after = np.stack([b.act(o) - mean for _ in range(4000)])[:, 0]
+    assert pre.std() == pytest.approx(0.2, rel=0.1) and after.std() == pytest.approx(0.05, rel=0.1)
+    inside = np.abs(pre) < 0.9  # clipping to [-1, 1] aside, the draws are the same, x4
+    np.testing.assert_allclose(pre[inside], 4.0 * after[inside], rtol=1e-4, atol=1e-6)
+    assert a.policy_std == 0.05  # STAR's Gaussian view keeps exploration_noise
+    # unset, pre-training explores like the rest of the run
+    plain = [TD3(2, 1, TD3Config(hidden_sizes=(8,), exploration_noise=0.05), seed=0) for _ in "ab"]
+    np.testing.assert_array_equal(
+        np.stack([plain[0].act(o, pretraining=True) for _ in range(50)]),
+        np.stack([plain[1].act(o) for _ in range(50)]),
+    )
+    with pytest.raises(ConfigError, match="pretrain_noise=0.0: expected > 0"):
+        TD3Config(pretrain_noise=0.0)
+
+
 def test_td3_noise_stream_survives_a_checkpoint():
     cfg = TD3Config(hidden_sizes=(8,), noise_exponent=1.0)
     o = np.zeros(3, np.float32)

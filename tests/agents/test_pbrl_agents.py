@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -50,6 +52,21 @@ def test_schedule_feedback_rounds_and_relabel():
     )
     np.testing.assert_allclose(agent.replay.reward[:n], expected, rtol=1e-5, atol=1e-6)
     assert agent.conservative is not None
+
+
+def test_pretrain_noise_applies_from_the_seed_steps_to_the_first_feedback():
+    cfg = _cfg(STAR)
+    cfg = replace(cfg, td3=replace(cfg.td3, pretrain_noise=0.5))
+    agent = STAR(_env(), cfg, seed=0)
+    flags = []
+    act = agent.backbone.act
+    agent.backbone.act = lambda o, pretraining=False, **kw: (
+        flags.append((agent.num_steps, pretraining)),
+        act(o, pretraining=pretraining, **kw),
+    )[1]
+    agent.learn(160)
+    assert flags[0] == (50, True) and len(flags) == 110  # the 50 seed steps act uniformly
+    assert all(p == (t < 100) for t, p in flags)  # learn_start = 50 + 50
 
 
 def test_n_step_targets_reach_the_critics_and_not_q_xi_or_pretraining():

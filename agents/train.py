@@ -109,7 +109,9 @@ class TrainSpec:
     """TD3 backbones: per-step std of the exploration noise (default 0.1)."""
     pretrain_noise: float | None = None
     """TD3 backbones: std of the exploration noise during state-entropy pre-training only
-    (default: the exploration noise); STAR's policy view keeps ``exploration_noise``."""
+    (default: the exploration noise); STAR's policy view keeps ``exploration_noise``. Refused
+    for a run without pre-training (true-reward agents, ``--pretrain-steps 0``, budgets under
+    about 500 steps), where it would change nothing."""
     noise_exponent: float | None = None
     """TD3 backbones: spectral exponent of the exploration noise (0 white, the default; 1 pink)."""
     gamma: float | None = None
@@ -234,6 +236,12 @@ def _with_noise(cfg: Any, spec: TrainSpec) -> Any:
             f"{flags}: exploration noise applies to TD3-backbone algorithms (star, star-no-pmr, "
             f"star-no-pr, star-no-both, td3-true); --algo {spec.algo} explores by other means "
             "(SAC's entropy, epsilon-greedy). Drop the flag or pick a TD3-backbone algorithm."
+        )
+    if spec.pretrain_noise is not None and not (cfg.learned_reward and cfg.pretrain_steps > 0):
+        raise ConfigError(
+            f"--pretrain-noise={spec.pretrain_noise}: this run has no state-entropy pre-training "
+            f"(--algo {spec.algo}, pretrain_steps={cfg.pretrain_steps}), so the flag would "
+            "change nothing. Drop it, or pick a learned-reward algorithm with --pretrain-steps > 0."
         )
     return replace(cfg, td3=replace(cfg.td3, **noise))
 

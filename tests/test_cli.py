@@ -150,7 +150,7 @@ def test_exploration_noise_flags_reach_td3_and_are_refused_elsewhere(tmp_path, c
     out = tmp_path / "pink"
     rc = main(["train", "--env", "Pendulum-v1", "--steps", "120", "--out", str(out), *TINY,
                "--exploration-noise", "0.3", "--noise-exponent", "1",
-               "--pretrain-noise", "0.6"])  # fmt: skip
+               "--pretrain-noise", "0.6", "--pretrain-steps", "20"])  # fmt: skip
     assert rc == 0
     td3 = json.loads((out / "config.json").read_text())["agent_config"]["td3"]
     assert td3["exploration_noise"] == 0.3 and td3["noise_exponent"] == 1.0
@@ -160,6 +160,12 @@ def test_exploration_noise_flags_reach_td3_and_are_refused_elsewhere(tmp_path, c
                "--out", str(tmp_path / "sac"), *TINY, "--noise-exponent", "1"])  # fmt: skip
     assert rc == 2
     assert "--noise-exponent=1.0: exploration noise applies to TD3-backbone" in (
+        capsys.readouterr().err
+    )
+    rc = main(["train", "--env", "Pendulum-v1", "--algo", "td3-true", "--steps", "120",
+               "--out", str(tmp_path / "td3"), *TINY, "--pretrain-noise", "0.3"])  # fmt: skip
+    assert rc == 2
+    assert "--pretrain-noise=0.3: this run has no state-entropy pre-training" in (
         capsys.readouterr().err
     )
 

@@ -298,8 +298,7 @@ class OffPolicyAgent:
             if t < cfg.seed_steps:
                 a = self.rng.uniform(-1.0, 1.0, self.act_dim).astype(np.float32)
             else:
-                pretraining = cfg.learned_reward and not self.reward_learning_started
-                a = self.backbone.act(self._obs, pretraining=pretraining)
+                a = self.backbone.act(self._obs, pretraining=self.pretraining)
             next_obs, r, terminated, truncated, info = env.step(self.to_env_action(a))
             next_obs = np.asarray(next_obs, np.float32).reshape(-1)
             true_r = float(info.get("true_reward", r))
@@ -334,6 +333,12 @@ class OffPolicyAgent:
             if progress is not None:
                 progress.update(1)
         return self
+
+    @property
+    def pretraining(self) -> bool:
+        """True from the start until reward learning starts (learned-reward agents only): the
+        phase of state-entropy pre-training, without STAR's regularisation."""
+        return self.cfg.learned_reward and not self.reward_learning_started
 
     def _episode_horizon(self) -> int:
         """Expected episode length: the env's limit, else the longest episode so far (1000)."""
@@ -385,8 +390,7 @@ class OffPolicyAgent:
         return batch
 
     def _update(self) -> None:
-        pretraining = self.cfg.learned_reward and not self.reward_learning_started
-        entropy_reward = pretraining and self.cfg.pretrain_steps > 0
+        entropy_reward = self.pretraining and self.cfg.pretrain_steps > 0
         # the entropy reward is per transition: one-step targets while it is in use
         n_step = 1 if entropy_reward else self.backbone.cfg.n_step
         batch = self._sample(self.backbone.cfg.batch_size, n_step)
@@ -395,7 +399,7 @@ class OffPolicyAgent:
         if entropy_reward:
             particles = torch.from_numpy(self.replay.obs[: self.replay.size]).to(self.device)
             batch["reward"] = self.entropy(batch["next_obs"], particles)
-        if self.conservative is not None and not pretraining:
+        if self.conservative is not None and not self.pretraining:
             star_cfg = self.conservative.cfg
             if self.num_steps % star_cfg.update_every == 0:
                 xi_batch = batch  # Eq. (9) needs one-step transitions

@@ -94,6 +94,9 @@ class TrainSpec:
     reward_actions: bool = True
     """Learn the reward of state and action, ``r(s, a)`` (PEBBLE's); ``--no-reward-actions``
     learns a state-only ``r(s)`` (the action is masked out of the reward model's input)."""
+    reward_early_stop: float = 0.97
+    """End each reward-model update once an epoch's training accuracy exceeds this (PEBBLE's
+    0.97); 1 trains all ``reward_updates`` epochs."""
     sampler: str = "disagreement"
     """Query sampler: ``disagreement`` (PEBBLE's, the default), ``uniform``, ``entropy`` or
     ``mixed`` (half of each round by disagreement, half uniform). With raw reward inputs STAR on
@@ -404,6 +407,7 @@ def train(spec: TrainSpec, resume: str | None = None) -> dict[str, float]:
             "reward_updates": spec.reward_updates,
             "normalize_inputs": spec.normalize_reward_inputs,
             "action_inputs": spec.reward_actions,
+            "early_stop_accuracy": spec.reward_early_stop,
         }  # fmt: skip
     env_spec = {"env_id": spec.env, "preference": preference, "seed": spec.seed}
     if env_kwargs:

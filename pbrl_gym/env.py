@@ -49,8 +49,10 @@ class PreferenceEnv(gym.Wrapper, gym.utils.RecordConstructorArgs, PreferenceAPI)
         normalize_inputs: Standardise the reward model's unbounded input features (see
             :class:`~pbrl_gym.RewardModelConfig`); False feeds raw features.
         action_inputs: Learn ``r(s, a)`` (True, PEBBLE's) or a state-only ``r(s)`` (False).
+        early_stop_accuracy: End a reward update once an epoch's training accuracy exceeds this
+            (PEBBLE's 0.97); None trains all ``reward_updates`` epochs.
         reward_config: Full reward model configuration (overrides ensemble_size, margin,
-            reward_updates, normalize_inputs and action_inputs).
+            reward_updates, normalize_inputs, action_inputs and early_stop_accuracy).
 
     Example:
         >>> import gymnasium as gym
@@ -83,6 +85,7 @@ class PreferenceEnv(gym.Wrapper, gym.utils.RecordConstructorArgs, PreferenceAPI)
         buffer_capacity: int = 100_000,
         normalize_inputs: bool = True,
         action_inputs: bool = True,
+        early_stop_accuracy: float | None = 0.97,
         reward_config: RewardModelConfig | None = None,
     ) -> None:
         options = dict(
@@ -100,6 +103,7 @@ class PreferenceEnv(gym.Wrapper, gym.utils.RecordConstructorArgs, PreferenceAPI)
             buffer_capacity=buffer_capacity,
             normalize_inputs=normalize_inputs,
             action_inputs=action_inputs,
+            early_stop_accuracy=early_stop_accuracy,
             reward_config=reward_config,
         )
         gym.utils.RecordConstructorArgs.__init__(self, **options)

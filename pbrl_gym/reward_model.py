@@ -69,7 +69,8 @@ class RewardModelConfig:
     epochs: int = 200
     """Passes over all stored pairs per :meth:`RewardModel.train` call (PEBBLE's reward_update)."""
     early_stop_accuracy: float | None = 0.97
-    """Stop an update once the epoch's training accuracy exceeds this (PEBBLE); None disables."""
+    """Stop an update once the epoch's training accuracy exceeds this (PEBBLE); None or 1 runs
+    every epoch. Fits past it can rank held-out segments worse (``benchmarks/README.md``)."""
     normalize_inputs: bool = True
     """Standardise the unbounded input features by the labelled steps' mean and std (see the
     module docs); False feeds raw features, as PEBBLE does."""
@@ -85,6 +86,10 @@ class RewardModelConfig:
             raise ConfigError(f"hidden_sizes must be positive widths; got {self.hidden_sizes}")
         if not 0.0 <= self.margin < 0.5:
             raise ConfigError(f"margin must lie in [0, 0.5); got {self.margin}")
+        if self.early_stop_accuracy is not None and not 0.0 < self.early_stop_accuracy <= 1.0:
+            raise ConfigError(
+                f"early_stop_accuracy must be None or in (0, 1]; got {self.early_stop_accuracy}"
+            )
         if not isinstance(self.action_inputs, bool):
             raise ConfigError(f"action_inputs must be a bool; got {self.action_inputs!r}")
         if self.lr <= 0 or self.batch_size < 1 or self.epochs < 1:

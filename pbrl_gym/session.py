@@ -59,6 +59,7 @@ class PreferenceSession:
         candidate_factor: int = 10,
         normalize_inputs: bool = True,
         action_inputs: bool = True,
+        early_stop_accuracy: float | None = 0.97,
         reward_config: RewardModelConfig | None = None,
     ) -> None:
         check_supported(observation_space, action_space, who)
@@ -96,6 +97,7 @@ class PreferenceSession:
                 epochs=reward_updates,
                 normalize_inputs=normalize_inputs,
                 action_inputs=action_inputs,
+                early_stop_accuracy=early_stop_accuracy,
             )
         self.reward_model = RewardModel(self.encoder, reward_config, seed=seed)
         self.segments = SegmentBuffer(

@@ -60,6 +60,7 @@ class PreferenceVectorEnv(VectorWrapper, PreferenceAPI):
         buffer_capacity: int = 100_000,
         normalize_inputs: bool = True,
         action_inputs: bool = True,
+        early_stop_accuracy: float | None = 0.97,
         reward_config: RewardModelConfig | None = None,
     ) -> None:
         if not isinstance(env, VectorEnv):
@@ -93,6 +94,7 @@ class PreferenceVectorEnv(VectorWrapper, PreferenceAPI):
             buffer_capacity=buffer_capacity,
             normalize_inputs=normalize_inputs,
             action_inputs=action_inputs,
+            early_stop_accuracy=early_stop_accuracy,
             reward_config=reward_config,
         )
         self._obs_feat: np.ndarray | None = None

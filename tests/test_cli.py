@@ -221,6 +221,28 @@ def test_reward_input_normalisation_flag_reaches_the_model_and_old_checkpoints_s
     assert not agents.load(out / "checkpoint.pt").pref_env.reward_model.config.normalize_inputs
 
 
+def test_reward_early_stop_flag_reaches_the_model_and_sets_the_epochs(tmp_path):
+    import agents
+
+    def run(*flags):
+        out = tmp_path / f"run{len(flags)}"
+        rc = main(["train", "--env", "Pendulum-v1", "--steps", "60", "--out", str(out), *TINY,
+                   "--reward-updates", "40", *flags])  # fmt: skip
+        assert rc == 0
+        rows = [json.loads(line) for line in (out / "metrics.jsonl").read_text().splitlines()]
+        epochs = [r["epochs"] for r in rows if r["event"] == "feedback" and "epochs" in r]
+        return agents.load(out / "checkpoint.pt").pref_env.reward_model.config, epochs
+
+    default, stopped = run()
+    assert default.early_stop_accuracy == 0.97
+    full, epochs = run("--reward-early-stop", "1")
+    assert full.early_stop_accuracy == 1.0
+    assert epochs and all(e == 40 for e in epochs)  # an accuracy never exceeds 1
+    assert stopped and min(stopped) < 40  # the default stops some update early
+    assert main(["train", "--env", "Pendulum-v1", "--steps", "60", *TINY,
+                 "--out", str(tmp_path / "bad"), "--reward-early-stop", "0"]) == 2  # fmt: skip
+
+
 def test_demo_still_available(capsys):
     with pytest.raises(SystemExit) as exc:
         main(["demo", "--help"])

@@ -82,6 +82,8 @@ def test_state_dict_round_trip_and_config_errors():
         RewardModelConfig(ensemble_size=0)
     with pytest.raises(ConfigError, match=r"margin must lie in \[0, 0.5\)"):
         RewardModelConfig(margin=0.5)
+    with pytest.raises(ConfigError, match=r"early_stop_accuracy must be None or in \(0, 1\]"):
+        RewardModelConfig(early_stop_accuracy=1.5)
 
 
 WIDE = FeatureEncoder(

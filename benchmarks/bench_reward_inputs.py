@@ -54,13 +54,16 @@ def held_out(runs: Path, policies: list[str], env_id: str) -> Rollouts:
     )  # fmt: skip
 
 
-def fit(agent, normalize: bool, seed: int) -> RewardModel:
-    """The reward model after the offline replay of ``agent``'s run's feedback schedule."""
+def fit(agent, config: RewardModelConfig, seed: int, on_update=None) -> RewardModel:
+    """The reward model (``config``) after the offline replay of ``agent``'s run's feedback
+    schedule: 10 uniformly drawn pairs of 50-step segments at 10k, 15k, ..., 55k steps, each
+    from the first ``t`` steps of its replay buffer, labelled by the true reward.
+    ``on_update(info)`` receives each update's :meth:`RewardModel.train` figures."""
     rng = np.random.default_rng(seed)
     encoder, replay = agent.pref_env.reward_model.encoder, agent.replay
     obs = encoder.encode_obs(replay.obs[: replay.size])
     act = encoder.encode_act(agent.to_env_action(replay.act[: replay.size]))
-    model = RewardModel(encoder, RewardModelConfig(normalize_inputs=normalize), seed=seed)
+    model = RewardModel(encoder, config, seed=seed)
     starts: list[np.ndarray] = []
     win = np.arange(SEGMENT)
     for t in range(10_000, 55_001, 5_000):
@@ -72,7 +75,9 @@ def fit(agent, normalize: bool, seed: int) -> RewardModel:
         x0 = step_features(obs[w0], act[w0], absorbing)
         x1 = step_features(obs[w1], act[w1], absorbing)
         labels = (replay.true_reward[w1].sum(1) > replay.true_reward[w0].sum(1)).astype(np.float32)
-        model.train(PairTensors(*map(torch.from_numpy, (x0, x1, labels))))
+        info = model.train(PairTensors(*map(torch.from_numpy, (x0, x1, labels))))
+        if on_update is not None:
+            on_update(info)
     return model
 
 
@@ -99,7 +104,7 @@ def main(argv: list[str] | None = None) -> None:
         for source in args.sources.split(","):
             agent = agents.load(runs / source / "checkpoint.pt")
             for seed in map(int, args.seeds.split(",")):
-                model = fit(agent, normalize, seed)
+                model = fit(agent, RewardModelConfig(normalize_inputs=normalize), seed)
                 fig = reward_agreement(model, data, SEGMENT, pairs=4000, seed=0)
                 learned = np.bincount(data.episode, model.predict(data.obs, data.act))
                 fig["policy_rank_correlation"] = rank_correlation(learned, true_returns)

@@ -10,6 +10,9 @@ correlation of the policies' learned and true returns, and the epochs per update
 configuration's mean paired difference from the first one and how many fits it beats it on.
 Saves ``benchmarks/results/reward_fit.json``.
 
+``--final-models RUN,...`` instead scores the reward models that finished runs ended with (the
+online fits), on the same held-out episodes, and saves ``reward_fit_final.json``.
+
 ``--runs`` must hold the named runs with their checkpoints, i.e. the run folders that the
 ``bench_star_cheetah.py`` commands of ``benchmarks/README.md`` write (the committed copies keep
 no checkpoints).
@@ -74,6 +77,21 @@ def evaluate(agent, config: RewardModelConfig, seed: int, data, true_returns) ->
     return fig
 
 
+def score_final_models(runs: Path, names: list[str], data, true_returns) -> None:
+    """Held-out figures of finished runs' own reward models."""
+    figures = {}
+    for name in names:
+        model = agents.load(runs / name / "checkpoint.pt").pref_env.reward_model
+        fig = reward_agreement(model, data, SEGMENT, pairs=4000, seed=0)
+        learned = np.bincount(data.episode, model.predict(data.obs, data.act))
+        fig["policy_rank_correlation"] = rank_correlation(learned, true_returns)
+        figures[name] = {k: float(fig[k]) for k in METRICS}
+        print(f"{name:60s} " + " ".join(f"{k}={v:.3f}" for k, v in figures[name].items()))
+    out = Path(__file__).parent / "results" / "reward_fit_final.json"
+    out.write_text(json.dumps({"held_out_true_returns": true_returns.tolist(),
+                               "models": figures}, indent=2))  # fmt: skip
+
+
 def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--runs", required=True, help="folder holding the named runs' checkpoints")
@@ -82,6 +100,7 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--policies", default=DEFAULT_POLICIES, help="held-out policies' runs")
     p.add_argument("--seeds", default="0,1")
     p.add_argument("--configs", default="es0.97,es0.93,es0.9,es0.8,es0.97-margin0")
+    p.add_argument("--final-models", default=None, help="runs whose final reward model to score")
     args = p.parse_args(argv)
     names = args.configs.split(",")
     unknown = [n for n in names if n not in CONFIGS]
@@ -92,6 +111,9 @@ def main(argv: list[str] | None = None) -> None:
     data = held_out(runs, args.policies.split(","), args.env)
     true_returns = np.bincount(data.episode, data.true_rewards)
     print("held-out policies' true returns:", np.round(true_returns, 1).tolist())
+    if args.final_models:
+        score_final_models(runs, args.final_models.split(","), data, true_returns)
+        return
     sources = [agents.load(runs / s / "checkpoint.pt") for s in args.sources.split(",")]
     seeds = [int(s) for s in args.seeds.split(",")]
     fits: dict[str, list[dict[str, float]]] = {}
@@ -105,9 +127,9 @@ def main(argv: list[str] | None = None) -> None:
     for name in names[1:]:
         diff = np.array([[f[k] for k in METRICS] for f in fits[name]]) - base
         paired[name] = {"mean_diff": diff.mean(0).tolist(), "wins": (diff > 0).sum(0).tolist()}
+        rows = zip(METRICS, diff.mean(0), (diff > 0).sum(0), strict=True)
         print(f"{name:15s} against {names[0]}: "
-              + " ".join(f"{k} {d:+.3f} ({w}/{len(diff)})"
-                         for k, d, w in zip(METRICS, diff.mean(0), (diff > 0).sum(0))))  # fmt: skip
+              + " ".join(f"{k} {d:+.3f} ({w}/{len(diff)})" for k, d, w in rows))  # fmt: skip
     out = Path(__file__).parent / "results" / "reward_fit.json"
     out.write_text(json.dumps({
         "sources": args.sources.split(","), "seeds": seeds, "metrics": list(METRICS),

@@ -30,8 +30,7 @@ import numpy as np
 import torch
 
 import agents
-from benchmarks.bench_reward_inputs import SEGMENT, fit, held_out, rank_correlation
-from pbrl_gym.evaluation import reward_agreement
+from benchmarks.bench_reward_inputs import fit, held_out, held_out_figures
 from pbrl_gym.reward_model import RewardModelConfig
 
 CONFIGS: dict[str, dict] = {
@@ -70,9 +69,7 @@ def evaluate(agent, config: RewardModelConfig, seed: int, data, true_returns) ->
     """Held-out figures of one fit."""
     epochs: list[float] = []
     model = fit(agent, config, seed, on_update=lambda info: epochs.append(info["epochs"]))
-    fig = reward_agreement(model, data, SEGMENT, pairs=4000, seed=0)
-    learned = np.bincount(data.episode, model.predict(data.obs, data.act))
-    fig["policy_rank_correlation"] = rank_correlation(learned, true_returns)
+    fig = held_out_figures(model, data, true_returns)
     fig["epochs"] = float(np.mean(epochs))
     return fig
 
@@ -82,9 +79,7 @@ def score_final_models(runs: Path, names: list[str], data, true_returns) -> None
     figures = {}
     for name in names:
         model = agents.load(runs / name / "checkpoint.pt").pref_env.reward_model
-        fig = reward_agreement(model, data, SEGMENT, pairs=4000, seed=0)
-        learned = np.bincount(data.episode, model.predict(data.obs, data.act))
-        fig["policy_rank_correlation"] = rank_correlation(learned, true_returns)
+        fig = held_out_figures(model, data, true_returns)
         figures[name] = {k: float(fig[k]) for k in METRICS}
         print(f"{name:60s} " + " ".join(f"{k}={v:.3f}" for k, v in figures[name].items()))
     out = Path(__file__).parent / "results" / "reward_fit_final.json"

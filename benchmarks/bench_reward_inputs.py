@@ -54,6 +54,15 @@ def held_out(runs: Path, policies: list[str], env_id: str) -> Rollouts:
     )  # fmt: skip
 
 
+def held_out_figures(model: RewardModel, data: Rollouts, true_returns: np.ndarray) -> dict:
+    """Pearson, preference accuracy (``reward_agreement``) and the rank correlation of the
+    held-out policies' learned and true returns, for one reward model."""
+    fig = reward_agreement(model, data, SEGMENT, pairs=4000, seed=0)
+    learned = np.bincount(data.episode, model.predict(data.obs, data.act))
+    fig["policy_rank_correlation"] = rank_correlation(learned, true_returns)
+    return fig
+
+
 def fit(agent, config: RewardModelConfig, seed: int, on_update=None) -> RewardModel:
     """The reward model (``config``) after the offline replay of ``agent``'s run's feedback
     schedule: 10 uniformly drawn pairs of 50-step segments at 10k, 15k, ..., 55k steps, each
@@ -105,10 +114,7 @@ def main(argv: list[str] | None = None) -> None:
             agent = agents.load(runs / source / "checkpoint.pt")
             for seed in map(int, args.seeds.split(",")):
                 model = fit(agent, RewardModelConfig(normalize_inputs=normalize), seed)
-                fig = reward_agreement(model, data, SEGMENT, pairs=4000, seed=0)
-                learned = np.bincount(data.episode, model.predict(data.obs, data.act))
-                fig["policy_rank_correlation"] = rank_correlation(learned, true_returns)
-                rows.append(fig)
+                rows.append(held_out_figures(model, data, true_returns))
         name = "normalised inputs" if normalize else "raw inputs"
         figures[name] = {k: float(np.mean([r[k] for r in rows])) for k in rows[0]}
         figures[name] |= {f"{k}_min": float(np.min([r[k] for r in rows])) for k in rows[0]}

@@ -31,6 +31,8 @@ from pbrl_gym.evaluation import Rollouts, collect_rollouts, reward_agreement
 from pbrl_gym.reward_model import PairTensors, RewardModel, RewardModelConfig, step_features
 
 SEGMENT, EPISODE = 50, 1000
+ROUNDS = tuple((t, 10) for t in range(10_000, 55_001, 5_000))
+"""The 100-label schedule of a 100k-step run: (steps recorded, pairs drawn) per round."""
 
 
 def rank_correlation(x: np.ndarray, y: np.ndarray) -> float:
@@ -63,10 +65,11 @@ def held_out_figures(model: RewardModel, data: Rollouts, true_returns: np.ndarra
     return fig
 
 
-def fit(agent, config: RewardModelConfig, seed: int, on_update=None) -> RewardModel:
+def fit(agent, config: RewardModelConfig, seed: int, on_update=None, rounds=ROUNDS) -> RewardModel:
     """The reward model (``config``) after the offline replay of ``agent``'s run's feedback
-    schedule: 10 uniformly drawn pairs of 50-step segments at 10k, 15k, ..., 55k steps, each
-    from the first ``t`` steps of its replay buffer, labelled by the true reward.
+    schedule ``rounds`` (default: 10 uniformly drawn pairs of 50-step segments at 10k, 15k,
+    ..., 55k steps), each round's pairs from the first ``t`` steps of its replay buffer,
+    labelled by the true reward, the model retrained on all pairs so far after each round.
     ``on_update(info)`` receives each update's :meth:`RewardModel.train` figures."""
     rng = np.random.default_rng(seed)
     encoder, replay = agent.pref_env.reward_model.encoder, agent.replay
@@ -75,9 +78,9 @@ def fit(agent, config: RewardModelConfig, seed: int, on_update=None) -> RewardMo
     model = RewardModel(encoder, config, seed=seed)
     starts: list[np.ndarray] = []
     win = np.arange(SEGMENT)
-    for t in range(10_000, 55_001, 5_000):
-        episodes = rng.integers(0, t // EPISODE, (2, 10))
-        starts.append(episodes * EPISODE + rng.integers(0, EPISODE - SEGMENT + 1, (2, 10)))
+    for t, n in rounds:
+        episodes = rng.integers(0, t // EPISODE, (2, n))
+        starts.append(episodes * EPISODE + rng.integers(0, EPISODE - SEGMENT + 1, (2, n)))
         s = np.concatenate(starts, axis=1)
         w0, w1 = s[0][:, None] + win, s[1][:, None] + win
         absorbing = np.zeros(w0.shape, bool)

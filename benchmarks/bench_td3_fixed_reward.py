@@ -11,6 +11,11 @@ step 1000 and every 5000 steps after. The true reward is logged as in every run.
 If TD3 gets as far on this reward as on the true one, the final reward is good enough and what
 holds STAR back is how it gets there; if not, the learned reward itself is the limit.
 
+``--fit-pairs N`` instead fits a fresh reward model (the library's defaults) offline on N pairs
+of 50-step segments drawn uniformly from the whole replay buffer of the ``--reward-from`` run,
+labelled by the true reward, in rounds of ``--fit-round`` pairs (the model retrained on all
+pairs so far after each): the reward more, and more evenly spread, labels would give.
+
 Pass ``--algo star-no-both`` (TD3, no conservative critic) or ``--algo star`` (with it) and any
 other ``pbrl-gym train`` flags; ``--feedback 0 --pretrain-steps 0`` are added.
 
@@ -26,8 +31,11 @@ import sys
 
 import torch
 
+import agents
 import agents.base as base
+from benchmarks.bench_reward_inputs import fit
 from pbrl_gym.cli import main
+from pbrl_gym.reward_model import RewardModelConfig
 
 RESCALE_EVERY = 5000
 
@@ -63,9 +71,28 @@ def reward_state(path: str) -> dict:
     raise KeyError(f"{path}: expected a checkpoint with a reward model; keys {sorted(ckpt)}.")
 
 
+def fitted_state(path: str, pairs: int, per_round: int, seed: int) -> dict:
+    """A fresh reward model's state after :func:`fit` on ``pairs`` uniform pairs of ``path``'s
+    replay buffer (rounds of ``per_round`` pairs, each drawn from the whole buffer)."""
+    agent = agents.load(path)
+    steps = agent.replay.size
+    rounds = [(steps, min(per_round, pairs - k)) for k in range(0, pairs, per_round)]
+    model = fit(agent, RewardModelConfig(), seed, rounds=rounds)
+    print(f"fitted on {pairs} uniform pairs of {path} ({steps} steps)", flush=True)
+    return model.state_dict()
+
+
 if __name__ == "__main__":
     p = argparse.ArgumentParser(add_help=False)
     p.add_argument("--reward-from", required=True)
+    p.add_argument("--fit-pairs", type=int, default=0)
+    p.add_argument("--fit-round", type=int, default=100)
+    p.add_argument("--seed", type=int, default=0)
     args, rest = p.parse_known_args()
-    patch(reward_state(args.reward_from))
+    if args.fit_pairs > 0:
+        state = fitted_state(args.reward_from, args.fit_pairs, args.fit_round, args.seed)
+    else:
+        state = reward_state(args.reward_from)
+    patch(state)
+    rest = [*rest, "--seed", str(args.seed)]
     sys.exit(main(["train", *rest, "--feedback", "0", "--pretrain-steps", "0"]))

@@ -11,7 +11,8 @@ configuration's mean paired difference from the first one and how many fits it b
 Saves ``benchmarks/results/reward_fit.json``.
 
 ``--final-models RUN,...`` instead scores the reward models that finished runs ended with (the
-online fits), on the same held-out episodes, and saves ``reward_fit_final.json``.
+online fits), on the same held-out episodes, and saves ``reward_fit_final.json`` (or
+``--final-out FILE``).
 
 ``--runs`` must hold the named runs with their checkpoints, i.e. the run folders that the
 ``bench_star_cheetah.py`` commands of ``benchmarks/README.md`` write (the committed copies keep
@@ -53,6 +54,8 @@ CONFIGS: dict[str, dict] = {
 }
 """Named configurations: overrides of the library's ``RewardModelConfig`` (the first, es0.97)."""
 
+RESULTS = Path(__file__).parent / "results"
+
 METRICS = ("pearson", "preference_accuracy", "policy_rank_correlation")
 
 RUNS_10SEEDS = "star_cheetah_100k_n3_10seeds_default"
@@ -74,15 +77,14 @@ def evaluate(agent, config: RewardModelConfig, seed: int, data, true_returns) ->
     return fig
 
 
-def score_final_models(runs: Path, names: list[str], data, true_returns) -> None:
-    """Held-out figures of finished runs' own reward models."""
+def score_final_models(runs: Path, names: list[str], data, true_returns, out: Path) -> None:
+    """Held-out figures of finished runs' own reward models, saved to ``out``."""
     figures = {}
     for name in names:
         model = agents.load(runs / name / "checkpoint.pt").pref_env.reward_model
         fig = held_out_figures(model, data, true_returns)
         figures[name] = {k: float(fig[k]) for k in METRICS}
         print(f"{name:60s} " + " ".join(f"{k}={v:.3f}" for k, v in figures[name].items()))
-    out = Path(__file__).parent / "results" / "reward_fit_final.json"
     out.write_text(json.dumps({"held_out_true_returns": true_returns.tolist(),
                                "models": figures}, indent=2))  # fmt: skip
 
@@ -96,6 +98,8 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--seeds", default="0,1")
     p.add_argument("--configs", default="es0.97,es0.93,es0.9,es0.8,es0.97-margin0")
     p.add_argument("--final-models", default=None, help="runs whose final reward model to score")
+    p.add_argument("--final-out", default=str(RESULTS / "reward_fit_final.json"),
+                   help="where --final-models saves its figures")  # fmt: skip
     args = p.parse_args(argv)
     names = args.configs.split(",")
     unknown = [n for n in names if n not in CONFIGS]
@@ -107,7 +111,9 @@ def main(argv: list[str] | None = None) -> None:
     true_returns = np.bincount(data.episode, data.true_rewards)
     print("held-out policies' true returns:", np.round(true_returns, 1).tolist())
     if args.final_models:
-        score_final_models(runs, args.final_models.split(","), data, true_returns)
+        score_final_models(
+            runs, args.final_models.split(","), data, true_returns, Path(args.final_out)
+        )
         return
     sources = [agents.load(runs / s / "checkpoint.pt") for s in args.sources.split(",")]
     seeds = [int(s) for s in args.seeds.split(",")]
@@ -125,7 +131,7 @@ def main(argv: list[str] | None = None) -> None:
         rows = zip(METRICS, diff.mean(0), (diff > 0).sum(0), strict=True)
         print(f"{name:15s} against {names[0]}: "
               + " ".join(f"{k} {d:+.3f} ({w}/{len(diff)})" for k, d, w in rows))  # fmt: skip
-    out = Path(__file__).parent / "results" / "reward_fit.json"
+    out = RESULTS / "reward_fit.json"
     out.write_text(json.dumps({
         "sources": args.sources.split(","), "seeds": seeds, "metrics": list(METRICS),
         "held_out_true_returns": true_returns.tolist(),

@@ -29,8 +29,6 @@ from __future__ import annotations
 import argparse
 import sys
 
-import torch
-
 import agents
 import agents.base as base
 from benchmarks.bench_reward_inputs import fit
@@ -62,23 +60,18 @@ def patch(reward_state: dict) -> None:
     base.OffPolicyAgent._maybe_feedback = fixed_reward
 
 
-def reward_state(path: str) -> dict:
-    """The reward model's state in a ``pbrl-gym train`` checkpoint."""
-    ckpt = torch.load(path, map_location="cpu", weights_only=False)
-    for key in ("pref_env", "preference", "session"):
-        if key in ckpt and "reward_model" in ckpt[key]:
-            return ckpt[key]["reward_model"]
-    raise KeyError(f"{path}: expected a checkpoint with a reward model; keys {sorted(ckpt)}.")
-
-
-def fitted_state(path: str, pairs: int, per_round: int, seed: int) -> dict:
-    """A fresh reward model's state after :func:`fit` on ``pairs`` uniform pairs of ``path``'s
-    replay buffer (rounds of ``per_round`` pairs, each drawn from the whole buffer)."""
+def reward_state(path: str, fit_pairs: int, per_round: int, seed: int) -> dict:
+    """The state of the reward model in the ``pbrl-gym train`` checkpoint ``path``; with
+    ``fit_pairs > 0`` instead that of a fresh model after :func:`fit` on ``fit_pairs`` uniform
+    pairs of the checkpoint's replay buffer (rounds of ``per_round`` pairs, each drawn from the
+    whole buffer)."""
     agent = agents.load(path)
+    if fit_pairs <= 0:
+        return agent.pref_env.reward_model.state_dict()
     steps = agent.replay.size
-    rounds = [(steps, min(per_round, pairs - k)) for k in range(0, pairs, per_round)]
+    rounds = [(steps, min(per_round, fit_pairs - k)) for k in range(0, fit_pairs, per_round)]
     model = fit(agent, RewardModelConfig(), seed, rounds=rounds)
-    print(f"fitted on {pairs} uniform pairs of {path} ({steps} steps)", flush=True)
+    print(f"fitted on {fit_pairs} uniform pairs of {path} ({steps} steps)", flush=True)
     return model.state_dict()
 
 
@@ -89,10 +82,6 @@ if __name__ == "__main__":
     p.add_argument("--fit-round", type=int, default=100)
     p.add_argument("--seed", type=int, default=0)
     args, rest = p.parse_known_args()
-    if args.fit_pairs > 0:
-        state = fitted_state(args.reward_from, args.fit_pairs, args.fit_round, args.seed)
-    else:
-        state = reward_state(args.reward_from)
-    patch(state)
+    patch(reward_state(args.reward_from, args.fit_pairs, args.fit_round, args.seed))
     rest = [*rest, "--seed", str(args.seed)]
     sys.exit(main(["train", *rest, "--feedback", "0", "--pretrain-steps", "0"]))

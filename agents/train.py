@@ -98,8 +98,9 @@ class TrainSpec:
     """End each reward-model update once an epoch's training accuracy exceeds this (PEBBLE's
     0.97); 1 trains all ``reward_updates`` epochs."""
     sampler: str = "disagreement"
-    """Query sampler: ``disagreement`` (PEBBLE's, the default), ``uniform``, ``entropy`` or
-    ``mixed`` (half of each round by disagreement, half uniform). With raw reward inputs STAR on
+    """Query sampler: ``disagreement`` (PEBBLE's, the default), ``uniform``, ``entropy``,
+    ``mixed`` (half of each round by disagreement, half uniform) or ``recent`` (one segment of
+    each pair from the steps since the last round, ranked by disagreement). With raw reward inputs STAR on
     TD3 needed ``uniform`` on dm_control cheetah-run, where its actor settled on states the early
     reward over-rated; with normalised inputs it does not (see ``benchmarks/README.md``)."""
     margin: float | None = None

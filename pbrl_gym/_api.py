@@ -46,8 +46,8 @@ class PreferenceAPI:
 
         Args:
             n: Number of pairs.
-            sampler: ``"uniform"``, ``"disagreement"``, ``"entropy"`` or ``"mixed"``; default:
-                the wrapper's.
+            sampler: ``"uniform"``, ``"disagreement"``, ``"entropy"``, ``"mixed"`` or
+                ``"recent"`` (see :mod:`pbrl_gym.sampling`); default: the wrapper's.
 
         Raises:
             QueryError: Before the buffer holds a complete segment.

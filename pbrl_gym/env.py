@@ -35,8 +35,9 @@ class PreferenceEnv(gym.Wrapper, gym.utils.RecordConstructorArgs, PreferenceAPI)
         segment_length: Steps per query segment.
         ensemble_size: Reward ensemble members.
         margin: PMR margin eps (Eq. (5)); 0 is plain Bradley-Terry.
-        sampler: Default query sampler: ``"uniform"``, ``"disagreement"``, ``"entropy"`` or
-            ``"mixed"`` (half disagreement, half uniform).
+        sampler: Default query sampler: ``"uniform"``, ``"disagreement"``, ``"entropy"``,
+            ``"mixed"`` (half disagreement, half uniform) or ``"recent"`` (one segment of each
+            pair from the last ``feedback_every`` steps, ranked by disagreement).
         teacher: Labels queries in automatic mode and :meth:`request_feedback`.
         feedback_every: With a teacher, run a feedback round every this many env steps.
         queries_per_feedback: Pairs per automatic round.

@@ -7,6 +7,12 @@ al., 2021) draw ``candidate_factor * n`` candidates (10 by default) and keep the
 ``"mixed"`` fills half of each batch (rounded up) with the most disputed candidates
 (``"disagreement"``) and the rest with candidates drawn at random from the remaining ones, so a
 batch holds both the pairs the ensemble argues about and a random view of the segment store.
+``"recent"`` draws the first segment of every candidate from the segments recorded in the last
+``recent_steps`` steps (by default the feedback interval: the current policy's behaviour) and the
+second from the whole store, then keeps the most disputed candidates as ``"disagreement"`` does.
+Every pair then asks how the agent behaves now compares with something else it has done, so an
+agent held by a state the learned reward over-rates gets labels on that state against the rest
+(with ``"disagreement"`` alone both segments can come from that state).
 """
 
 from __future__ import annotations
@@ -18,6 +24,7 @@ import numpy as np
 from pbrl_gym.errors import ConfigError
 
 __all__ = [
+    "RECENT_FIRST",
     "SAMPLERS",
     "UNIFORM_SHARE",
     "check_sampler",
@@ -43,6 +50,7 @@ SAMPLERS: dict[str, Callable[[np.ndarray], np.ndarray] | None] = {
     "disagreement": disagreement_score,
     "entropy": entropy_score,
     "mixed": disagreement_score,
+    "recent": disagreement_score,
 }
 
 #: Share of each batch a sampler fills with randomly drawn candidates instead of top scores.
@@ -51,7 +59,11 @@ UNIFORM_SHARE: dict[str, float] = {
     "disagreement": 0.0,
     "entropy": 0.0,
     "mixed": 0.5,
+    "recent": 0.0,
 }
+
+#: Samplers whose first segment of each candidate comes from the most recent steps only.
+RECENT_FIRST = frozenset({"recent"})
 
 
 def pick_candidates(scores: np.ndarray, n: int, n_random: int) -> np.ndarray:

@@ -179,8 +179,15 @@ class SegmentBuffer:
         """How many distinct segments could be drawn now."""
         return len(self._valid_starts()[0])
 
-    def sample(self, n: int, rng: np.random.Generator) -> Segments:
+    def sample(self, n: int, rng: np.random.Generator, since: int | None = None) -> Segments:
         """Draw ``n`` segments uniformly over valid starts (distinct where possible).
+
+        Args:
+            n: Segments to draw.
+            rng: Random generator.
+            since: If given, draw only segments whose first step was added at or after this
+                global step index (``total_steps - k`` for the last ``k`` steps). When no such
+                segment is complete yet, every valid start is eligible.
 
         Raises:
             QueryError: If no complete segment has been recorded yet.
@@ -192,6 +199,11 @@ class SegmentBuffer:
                 f"({len(self)} steps stored; a segment needs {self.segment_length} steps of one "
                 "episode, or an episode that terminates sooner). Step the env further first."
             )
+        if since is not None:
+            first = (self.ptr[streams] - self.size[streams] + starts) % self.stream_capacity
+            recent = self.global_index[streams, first] >= since
+            if recent.any():
+                streams, starts, lengths = streams[recent], starts[recent], lengths[recent]
         pick = rng.choice(len(starts), size=n, replace=n > len(starts))
         return self._gather(streams[pick], starts[pick], lengths[pick])
 

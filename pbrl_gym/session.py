@@ -19,7 +19,13 @@ from gymnasium import spaces
 from pbrl_gym.errors import ConfigError, FeedbackError, QueryError
 from pbrl_gym.query import QueryBatch
 from pbrl_gym.reward_model import PairTensors, RewardModel, RewardModelConfig, step_features
-from pbrl_gym.sampling import SAMPLERS, UNIFORM_SHARE, check_sampler, pick_candidates
+from pbrl_gym.sampling import (
+    RECENT_FIRST,
+    SAMPLERS,
+    UNIFORM_SHARE,
+    check_sampler,
+    pick_candidates,
+)
 from pbrl_gym.segments import SegmentBuffer
 from pbrl_gym.spaces import FeatureEncoder, check_supported, space_signature
 from pbrl_gym.store import PreferenceStore, StoredPairs
@@ -28,6 +34,10 @@ from pbrl_gym.teachers import Teacher
 __all__ = ["PreferenceSession"]
 
 RewardCallback = Callable[[dict[str, float]], None]
+DEFAULT_RECENT_STEPS = 5000
+"""Window of the ``"recent"`` sampler's first segments without an automatic feedback schedule
+(with one, the window is ``feedback_every``)."""
+
 _PAIR_ARRAYS = ("obs0", "act0", "absorbing0", "true0", "obs1", "act1", "absorbing1", "true1")
 
 
@@ -161,7 +171,11 @@ class PreferenceSession:
         name = check_sampler(sampler or self.sampler)
         score = SAMPLERS[name]
         m = 2 * n if score is None else n * self.candidate_factor
-        seg0 = self.segments.sample(m, self.rng)
+        since = None
+        if name in RECENT_FIRST:
+            window = self.feedback_every or DEFAULT_RECENT_STEPS
+            since = self.segments.total_steps - window
+        seg0 = self.segments.sample(m, self.rng, since=since)
         seg1 = self.segments.sample(m, self.rng)
         if score is None:
             scores = np.zeros(m)  # candidates are already in random order

@@ -57,3 +57,24 @@ def test_mixed_sampler_fills_half_the_batch_by_disagreement_and_half_at_random()
     # the 0.9 quantile (the top 20 of 400 candidates).
     assert np.median(mixed[20:]) < np.quantile(uniform, 0.9)
     assert np.median(std(env.query(40, sampler="disagreement"))) >= np.quantile(uniform, 0.9)
+
+
+def test_recent_sampler_pairs_the_last_feedback_interval_with_the_whole_store():
+    env = PreferenceEnv(
+        gym.make("Pendulum-v1"), segment_length=5, reward_updates=5, ensemble_size=5, seed=0
+    )
+    for episode in range(2):  # two Pendulum episodes of 200 steps
+        env.reset(seed=episode)
+        for _ in range(200):
+            env.step(env.action_space.sample())
+    env.session.feedback_every = 100  # the window: the last 100 steps
+    batch = env.query(30, sampler="recent")
+    assert (batch.segment_ids0 >= 300).all()
+    assert (batch.segment_ids1 < 300).mean() > 0.5  # drawn from all 400 steps
+    scores = env.reward_model.pair_probabilities(
+        step_features(batch.obs0, batch.act0, batch.absorbing0),
+        step_features(batch.obs1, batch.act1, batch.absorbing1),
+    ).std(0)
+    assert (np.diff(scores) <= 1e-12).all()  # the most disputed first, as "disagreement"
+    env.session.feedback_every = None  # no schedule: the default window of 5000 steps
+    assert env.query(30, sampler="recent").segment_ids0.min() < 300

@@ -47,6 +47,17 @@ def test_oldest_steps_are_dropped():
     assert seg.ids.min() >= 8
 
 
+def test_sample_since_draws_only_recent_segments_even_after_wrapping():
+    buf = SegmentBuffer(2, 1, segment_length=4, capacity=30)
+    fill(buf, [(10, False), (10, False), (10, False), (10, False)])  # 40 steps into 30 slots
+    seg = buf.sample(200, np.random.default_rng(0), since=buf.total_steps - 10)
+    assert (seg.ids >= 30).all() and (seg.obs[:, 0, 0] == 3).all()  # the last episode only
+    assert set(seg.ids.tolist()) == set(range(30, 37))  # every start of it that fits
+    # No complete segment starts late enough: every valid start is eligible.
+    seg = buf.sample(200, np.random.default_rng(0), since=buf.total_steps - 2)
+    assert seg.ids.min() < 20 and seg.ids.max() < 37
+
+
 def test_errors():
     buf = SegmentBuffer(2, 1, segment_length=5, capacity=100)
     fill(buf, [(4, False)])

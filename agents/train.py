@@ -100,9 +100,10 @@ class TrainSpec:
     sampler: str = "disagreement"
     """Query sampler: ``disagreement`` (PEBBLE's, the default), ``uniform``, ``entropy``,
     ``mixed`` (half of each round by disagreement, half uniform) or ``recent`` (one segment of
-    each pair from the steps since the last round, ranked by disagreement). With raw reward inputs STAR on
-    TD3 needed ``uniform`` on dm_control cheetah-run, where its actor settled on states the early
-    reward over-rated; with normalised inputs it does not (see ``benchmarks/README.md``)."""
+    each pair from the steps since the last round, ranked by disagreement). With raw reward
+    inputs STAR on TD3 needed ``uniform`` on dm_control cheetah-run, where its actor settled on
+    states the early reward over-rated; with normalised inputs it does not (see
+    ``benchmarks/README.md``)."""
     margin: float | None = None
     """PMR margin override (default: the algo's, 0.05 for STAR, 0 for PEBBLE)."""
     eta: float | None = None

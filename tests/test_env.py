@@ -79,7 +79,7 @@ def test_query_shapes_and_samplers():
     with pytest.raises(QueryError, match="no complete segment"):
         env.query(2)
     run(env, 60)
-    for sampler in ("uniform", "disagreement", "entropy", "mixed"):
+    for sampler in ("uniform", "disagreement", "entropy", "mixed", "recent"):
         b = env.query(4, sampler=sampler)
         assert b.obs0.shape == (4, 5, 4) and b.act0.shape == (4, 5, 2)  # one-hot actions
         assert b.obs1.shape == (4, 5, 4) and b.act1.shape == (4, 5, 2)

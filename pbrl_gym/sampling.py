@@ -7,12 +7,12 @@ al., 2021) draw ``candidate_factor * n`` candidates (10 by default) and keep the
 ``"mixed"`` fills half of each batch (rounded up) with the most disputed candidates
 (``"disagreement"``) and the rest with candidates drawn at random from the remaining ones, so a
 batch holds both the pairs the ensemble argues about and a random view of the segment store.
-``"recent"`` draws the first segment of every candidate from the segments recorded in the last
-``recent_steps`` steps (by default the feedback interval: the current policy's behaviour) and the
-second from the whole store, then keeps the most disputed candidates as ``"disagreement"`` does.
-Every pair then asks how the agent behaves now compares with something else it has done, so an
-agent held by a state the learned reward over-rates gets labels on that state against the rest
-(with ``"disagreement"`` alone both segments can come from that state).
+``"recent"`` draws the first segment of every candidate from the segments that start in the last
+``feedback_every`` steps (5000 without an automatic schedule: the current policy's behaviour)
+and the second from the whole store, then keeps the most disputed candidates as
+``"disagreement"`` does. Every pair then compares how the agent behaves now with something else
+it has done. On dm_control cheetah-run it trails ``"disagreement"``: an agent that stands still
+over a nearly still buffer only gets still-against-still pairs (``benchmarks/README.md``).
 """
 
 from __future__ import annotations

@@ -7,6 +7,9 @@ A run writes to its output folder:
 * ``metrics.jsonl``: one JSON object per event (``episode``, ``train``, ``feedback``, ``eval``);
 * ``checkpoint.pt``: agent, reward model and preference data (``agents.load`` reads it),
   rewritten at every intermediate evaluation, on Ctrl-C and at the end;
+* ``checkpoint.json``: the checkpoint's step and the length of ``metrics.jsonl`` when it was
+  saved. ``--resume`` cuts ``metrics.jsonl`` back to that length, so the rows a run killed
+  after its last checkpoint logged past it are not kept next to the resumed run's own;
 * ``train.rrd`` (``train-resume-N.rrd`` after resumes, same recording id): see
   :mod:`pbrl_gym.viz`;
 * ``eval.json``: the final evaluation on the true reward.
@@ -344,10 +347,38 @@ def _evaluate(agent: Any, env: gym.Env, episodes: int, step: int, log: _RunLogge
     return summary
 
 
+CHECKPOINT_MARK = "checkpoint.json"
+
+
+def _save_checkpoint(agent: Any, out: str, log: _RunLogger) -> None:
+    """Save ``checkpoint.pt`` and record the step and the metrics written so far beside it."""
+    agent.save(os.path.join(out, "checkpoint.pt"))
+    log.file.flush()
+    with open(os.path.join(out, CHECKPOINT_MARK), "w", encoding="utf-8") as f:
+        json.dump({"num_steps": int(agent.num_steps), "metrics_bytes": log.file.tell()}, f)
+
+
+def _drop_rows_after_checkpoint(out: str, num_steps: int) -> None:
+    """Cut ``metrics.jsonl`` back to its length when the checkpoint of step ``num_steps`` was
+    saved: a run killed later had logged rows past it, which the resumed run logs again."""
+    mark_path, metrics = os.path.join(out, CHECKPOINT_MARK), os.path.join(out, "metrics.jsonl")
+    if not (os.path.exists(mark_path) and os.path.exists(metrics)):
+        return
+    with open(mark_path, encoding="utf-8") as f:
+        mark = json.load(f)
+    size = os.path.getsize(metrics)
+    if mark.get("num_steps") != num_steps or size <= mark.get("metrics_bytes", size):
+        return
+    with open(metrics, "r+b") as f:
+        f.truncate(mark["metrics_bytes"])
+    print(f"{out}: dropped the metrics.jsonl rows logged after the checkpoint of step "
+          f"{num_steps} ({size - mark['metrics_bytes']} bytes)", file=sys.stderr)  # fmt: skip
+
+
 def _clear_previous_run(out: str) -> None:
     # A fresh run into a folder that holds an earlier run replaces it: mixing the two runs'
     # metrics, or leaving a checkpoint that does not match the new config.json, would mislead.
-    names = ["checkpoint.pt", "eval.json", "metrics.jsonl"]
+    names = ["checkpoint.pt", CHECKPOINT_MARK, "eval.json", "metrics.jsonl"]
     names += [n for n in os.listdir(out) if n.startswith("train-resume-") and n.endswith(".rrd")]
     stale = [n for n in names if os.path.exists(os.path.join(out, n))]
     for n in stale:
@@ -444,8 +475,9 @@ def train(spec: TrainSpec, resume: str | None = None) -> dict[str, float]:
 
         bar = tqdm(total=spec.steps, initial=agent.num_steps, desc=f"{spec.algo} {spec.env}",
                    unit="step", mininterval=0.5, file=sys.stderr)  # fmt: skip
+    if resume is not None:
+        _drop_rows_after_checkpoint(spec.out, agent.num_steps)
     log = _RunLogger(spec.out, rerun, bar)
-    ckpt = os.path.join(spec.out, "checkpoint.pt")
     every = spec.eval_every or max(spec.steps // 10, 1)
     try:
         while agent.num_steps < spec.steps:
@@ -453,9 +485,9 @@ def train(spec: TrainSpec, resume: str | None = None) -> dict[str, float]:
             agent.learn(target, logger=log, progress=bar)
             if agent.num_steps < spec.steps:
                 _evaluate(agent, eval_env, 1, agent.num_steps, log)
-                agent.save(ckpt)
+                _save_checkpoint(agent, spec.out, log)
     except KeyboardInterrupt:
-        agent.save(ckpt)
+        _save_checkpoint(agent, spec.out, log)
         print(f"\nstopped at step {agent.num_steps}; continue with: pbrl-gym train --resume "
               f"{spec.out}", file=sys.stderr)  # fmt: skip
         raise
@@ -467,7 +499,7 @@ def train(spec: TrainSpec, resume: str | None = None) -> dict[str, float]:
     pref = getattr(agent, "pref_env", None)
     if pref is not None:
         summary.update(labels=float(pref.num_feedback), queries=float(pref.num_queries))
-    agent.save(ckpt)
+    _save_checkpoint(agent, spec.out, log)
     with open(os.path.join(spec.out, "eval.json"), "w", encoding="utf-8") as f:
         json.dump(summary, f, indent=2)
     log.close()

@@ -73,6 +73,29 @@ def test_train_writes_all_outputs_and_resumes(tmp_path, capsys):
     assert (out / "train-resume-1.rrd").exists()
 
 
+def test_resume_drops_the_rows_a_killed_run_logged_after_its_checkpoint(tmp_path, capsys):
+    out = tmp_path / "run"
+    assert main(["train", "--env", "Pendulum-v1", "--steps", "300", "--out", str(out), *TINY]) == 0
+    saved = (out / "metrics.jsonl").read_text()
+    mark = json.loads((out / "checkpoint.json").read_text())
+    assert mark == {"num_steps": 300, "metrics_bytes": len(saved.encode())}
+    # A process killed after its last checkpoint: rows past it are in the file, not in the
+    # checkpoint, and the resumed run logs those steps again.
+    stale = {"event": "episode", "step": 350, "time": 1.0, "return_true": -1.0}
+    with open(out / "metrics.jsonl", "a", encoding="utf-8") as f:
+        f.write(json.dumps(stale) + "\n")
+    capsys.readouterr()
+    assert main(["train", "--resume", str(out), "--steps", "400", "--no-progress"]) == 0
+    assert "dropped the metrics.jsonl rows logged after the checkpoint of step 300" in (
+        capsys.readouterr().err
+    )
+    text = (out / "metrics.jsonl").read_text()
+    assert text.startswith(saved) and json.dumps(stale) not in text
+    rows = [json.loads(line) for line in text.splitlines()]
+    assert max(r["step"] for r in rows) == 400
+    assert json.loads((out / "checkpoint.json").read_text())["num_steps"] == 400
+
+
 def test_fresh_run_into_a_used_folder_replaces_the_earlier_run(tmp_path, capsys):
     out = tmp_path / "run"
     args = ["train", "--env", "Pendulum-v1", "--out", str(out), *TINY]

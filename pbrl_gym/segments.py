@@ -143,8 +143,7 @@ class SegmentBuffer:
 
     def _chronological(self, stream: int) -> np.ndarray:
         """Physical positions of ``stream``'s steps, oldest first."""
-        n = int(self.size[stream])
-        return (self.ptr[stream] - n + np.arange(n)) % self.stream_capacity
+        return self._physical(stream, np.arange(int(self.size[stream])))
 
     def _valid_starts(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """All valid segment starts: ``(stream, chronological index, real length)``."""
@@ -200,12 +199,16 @@ class SegmentBuffer:
                 "episode, or an episode that terminates sooner). Step the env further first."
             )
         if since is not None:
-            first = (self.ptr[streams] - self.size[streams] + starts) % self.stream_capacity
-            recent = self.global_index[streams, first] >= since
+            recent = self.global_index[streams, self._physical(streams, starts)] >= since
             if recent.any():
                 streams, starts, lengths = streams[recent], starts[recent], lengths[recent]
         pick = rng.choice(len(starts), size=n, replace=n > len(starts))
         return self._gather(streams[pick], starts[pick], lengths[pick])
+
+    def _physical(self, streams: np.ndarray, chrono: np.ndarray) -> np.ndarray:
+        """Physical positions of chronological indices ``chrono`` (0 = oldest) of ``streams``
+        (broadcast together)."""
+        return (self.ptr[streams] - self.size[streams] + chrono) % self.stream_capacity
 
     def _gather(self, streams: np.ndarray, starts: np.ndarray, lengths: np.ndarray) -> Segments:
         t = self.segment_length
@@ -213,8 +216,7 @@ class SegmentBuffer:
         offs = np.arange(t)
         absorbing = offs[None, :] >= lengths[:, None]  # (n, T)
         chrono = np.minimum(starts[:, None] + offs[None, :], self.size[streams][:, None] - 1)
-        first = (self.ptr[streams] - self.size[streams])[:, None]
-        phys = (first + chrono) % self.stream_capacity
+        phys = self._physical(streams[:, None], chrono)
         s_idx = np.broadcast_to(streams[:, None], (n, t))
         keep = ~absorbing
         obs = self.obs[s_idx, phys] * keep[..., None]

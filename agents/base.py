@@ -82,6 +82,11 @@ class AgentConfig:
     """Re-initialise the critic when reward learning starts (PEBBLE)."""
     reset_actor: bool = False
     """Also re-initialise the actor then (the pre-trained data is kept)."""
+    critic_warmup: int = 0
+    """Critic-only gradient steps on the relabelled replay right after the first feedback round
+    (after the critic reset): the backbone's critics, and STAR's ``Q_xi`` and ``V_xi``, fit the
+    first learned reward before the actor is trained on them. 0: none (PEBBLE's schedule), the
+    actor's first steps on the learned reward then follow freshly initialised critics."""
     knn_k: int = 5
     """Neighbour rank of the state-entropy reward."""
     log_every: int = 1000
@@ -98,7 +103,7 @@ class AgentConfig:
         for name in ("buffer_size", "feedback_every", "knn_k", "log_every"):
             if getattr(self, name) < 1:
                 raise ConfigError(f"AgentConfig.{name}={getattr(self, name)}: expected >= 1.")
-        for name in ("seed_steps", "pretrain_steps"):
+        for name in ("seed_steps", "pretrain_steps", "critic_warmup"):
             if getattr(self, name) < 0:
                 raise ConfigError(f"AgentConfig.{name}={getattr(self, name)}: expected >= 0.")
 
@@ -352,7 +357,8 @@ class OffPolicyAgent:
         start = self.cfg.learn_start
         if t < start:
             return
-        if not self.reward_learning_started:
+        first = not self.reward_learning_started
+        if first:
             self.reward_learning_started = True
             if self.cfg.reset_critic and self.cfg.pretrain_steps > 0:
                 self.backbone.reset_critic()
@@ -365,6 +371,8 @@ class OffPolicyAgent:
             return
         self.relabel()
         out = {k: float(v) for k, v in info.items() if np.isscalar(v)}
+        if first and self.cfg.critic_warmup > 0:
+            out.update(self.warmup_critics(self.cfg.critic_warmup))
         out.update(
             labels=float(self.pref_env.num_feedback), queries=float(self.pref_env.num_queries)
         )
@@ -376,6 +384,29 @@ class OffPolicyAgent:
         self.replay.relabel(lambda o, a: model.relabel(o, self.to_env_action(a)), chunk=65536)
         if self.cfg.normalize_reward and self.replay.size > 1:
             self.rescale_reward()
+
+    def warmup_critics(self, n: int) -> dict[str, float]:
+        """``n`` critic-only gradient steps on the stored (learned) rewards; the actor is unchanged.
+
+        Each step updates the backbone's critics (and their targets at the usual rate) and, with
+        STAR, ``Q_xi`` and ``V_xi``, on the batches :meth:`_update` would draw.
+
+        Returns:
+            The mean critic loss of the last tenth of the steps, as ``warmup_critic_loss``.
+        """
+        losses = []
+        n_step = self.backbone.cfg.n_step
+        for _ in range(n):
+            batch = self._sample(self.backbone.cfg.batch_size, n_step)
+            losses.append(self.backbone.update_critic(batch)["critic_loss"])
+            if self.conservative is not None:
+                star_cfg = self.conservative.cfg
+                xi_batch = batch
+                if star_cfg.batch_size != self.backbone.cfg.batch_size or n_step > 1:
+                    xi_batch = self._sample(star_cfg.batch_size)
+                self.conservative.update(xi_batch)
+        tail = losses[-max(1, n // 10):]
+        return {"warmup_steps": float(n), "warmup_critic_loss": float(np.mean(tail))}
 
     def rescale_reward(self) -> None:
         """Set :attr:`reward_scale` so that sampled rewards have std 1 over the replay buffer."""

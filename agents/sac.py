@@ -221,15 +221,28 @@ class SAC:
         """Deterministic (mean) action ``tanh(mu(s))``, ``(B, act_dim)``."""
         return self.nets.actor(obs, self.generator)[2]
 
+    def _critic_step(self, batch: dict[str, torch.Tensor], alpha: torch.Tensor) -> dict[str, float]:
+        loss, info = critic_loss(batch, self.nets, self.cfg, alpha, self.generator)
+        self.critic_opt.zero_grad(set_to_none=True)
+        loss.backward()
+        self.critic_opt.step()
+        return info
+
+    def update_critic(self, batch: dict[str, torch.Tensor]) -> dict[str, float]:
+        """One critic step and, every ``target_update_every`` steps, the target's Polyak update;
+        actor and temperature are left as they are."""
+        info = self._critic_step(batch, self.log_alpha.detach().exp())
+        self.updates += 1
+        if self.updates % self.cfg.target_update_every == 0:
+            polyak_update(self.nets.critic_target, self.nets.critic, self.cfg.tau)
+        return info
+
     def update(
         self, batch: dict[str, torch.Tensor], regularizer: Regularizer | None = None
     ) -> dict[str, float]:
         """One critic, actor and temperature step; targets every ``target_update_every``."""
         alpha = self.log_alpha.detach().exp()
-        loss, info = critic_loss(batch, self.nets, self.cfg, alpha, self.generator)
-        self.critic_opt.zero_grad(set_to_none=True)
-        loss.backward()
-        self.critic_opt.step()
+        info = self._critic_step(batch, alpha)
         a_loss, a_info = actor_loss(batch, self.nets, self.cfg, alpha, self.generator, regularizer)
         self.actor_opt.zero_grad(set_to_none=True)
         a_loss.backward()

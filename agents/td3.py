@@ -264,15 +264,27 @@ class TD3:
         """Deterministic ``pi(s)``, ``(B, act_dim)``."""
         return self.nets.actor(obs)
 
-    def update(
-        self, batch: dict[str, torch.Tensor], regularizer: Regularizer | None = None
-    ) -> dict[str, float]:
-        """One critic step; every ``policy_delay`` steps an actor step and target update."""
+    def _critic_step(self, batch: dict[str, torch.Tensor]) -> dict[str, float]:
         loss, info = critic_loss(batch, self.nets, self.cfg, self.generator)
         self.critic_opt.zero_grad(set_to_none=True)
         loss.backward()
         self.critic_opt.step()
         self.updates += 1
+        return info
+
+    def update_critic(self, batch: dict[str, torch.Tensor]) -> dict[str, float]:
+        """One critic step; every ``policy_delay`` steps the critic targets' Polyak update. The
+        actor and its target are left as they are."""
+        info = self._critic_step(batch)
+        if self.updates % self.cfg.policy_delay == 0:
+            polyak_update(self.nets.critic_target, self.nets.critic, self.cfg.tau)
+        return info
+
+    def update(
+        self, batch: dict[str, torch.Tensor], regularizer: Regularizer | None = None
+    ) -> dict[str, float]:
+        """One critic step; every ``policy_delay`` steps an actor step and target update."""
+        info = self._critic_step(batch)
         if self.updates % self.cfg.policy_delay == 0:
             a_loss, a_info = actor_loss(batch, self.nets, self.cfg, regularizer)
             self.actor_opt.zero_grad(set_to_none=True)

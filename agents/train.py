@@ -89,6 +89,10 @@ class TrainSpec:
     """Random steps; None scales with ``steps``."""
     pretrain_steps: int | None = None
     """Unsupervised pre-training steps; None scales with ``steps``."""
+    critic_warmup: int | None = None
+    """Continuous agents: critic-only gradient steps on the relabelled replay after the first
+    feedback round, before the actor trains on the learned reward (``AgentConfig.critic_warmup``;
+    unset: the algo's default, 0)."""
     reward_updates: int = 200
     """Epochs per reward-model update."""
     normalize_reward_inputs: bool = True
@@ -210,6 +214,13 @@ def _agent_config(cls: type, spec: TrainSpec, overrides: dict[str, Any]) -> Any:
     upd = {k: v for k, v in {**sched, **overrides}.items() if k in names}
     if "queries_per_feedback" in names:
         upd["queries_per_feedback"] = spec.queries_per_feedback
+    if spec.critic_warmup is not None:
+        if "critic_warmup" not in names:
+            raise ConfigError(
+                f"--critic-warmup={spec.critic_warmup}: applies to the continuous off-policy "
+                f"agents (STAR, PEBBLE, ...); {cls.__name__} has no critic warm-up. Drop it."
+            )
+        upd["critic_warmup"] = spec.critic_warmup
     cfg = replace(cfg, **upd)
     star = getattr(cfg, "star", None)
     if star is not None and (spec.eta is not None or spec.beta is not None):

@@ -405,7 +405,7 @@ class OffPolicyAgent:
                 if star_cfg.batch_size != self.backbone.cfg.batch_size or n_step > 1:
                     xi_batch = self._sample(star_cfg.batch_size)
                 self.conservative.update(xi_batch)
-        tail = losses[-max(1, n // 10):]
+        tail = losses[-max(1, n // 10) :]
         return {"warmup_steps": float(n), "warmup_critic_loss": float(np.mean(tail))}
 
     def rescale_reward(self) -> None:

@@ -193,6 +193,26 @@ def test_exploration_noise_flags_reach_td3_and_are_refused_elsewhere(tmp_path, c
     )
 
 
+def test_critic_warmup_flag_reaches_the_agent_and_is_refused_for_discrete_agents(
+    tmp_path, capsys
+):
+    out = tmp_path / "wu"
+    rc = main(["train", "--env", "Pendulum-v1", "--steps", "120", "--out", str(out), *TINY,
+               "--critic-warmup", "30"])  # fmt: skip
+    assert rc == 0
+    assert json.loads((out / "config.json").read_text())["agent_config"]["critic_warmup"] == 30
+    rows = [json.loads(line) for line in (out / "metrics.jsonl").read_text().splitlines()]
+    warm = [r for r in rows if r["event"] == "feedback" and "warmup_steps" in r]
+    assert len(warm) == 1 and warm[0]["warmup_steps"] == 30
+    capsys.readouterr()
+    rc = main(["train", "--env", "CartPole-v1", "--steps", "120", "--out", str(tmp_path / "d"),
+               *TINY, "--critic-warmup", "30"])  # fmt: skip
+    assert rc == 2
+    assert "--critic-warmup=30: applies to the continuous off-policy agents" in (
+        capsys.readouterr().err
+    )
+
+
 def test_query_sampler_defaults_to_disagreement_and_can_be_chosen(tmp_path, capsys):
     def sampler(algo, *flags):
         out = tmp_path / f"{algo}{len(flags)}"

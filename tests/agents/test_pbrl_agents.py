@@ -92,6 +92,39 @@ def test_n_step_targets_reach_the_critics_and_not_q_xi_or_pretraining():
     assert PEBBLE(_env(), _cfg(PEBBLE), seed=0).backbone.cfg.n_step == 1
 
 
+@pytest.mark.parametrize("cls", [STAR, PEBBLE])
+def test_critic_warmup_fits_critics_on_the_first_reward_and_leaves_the_actor(cls):
+    agent = cls(_env(), _cfg(cls, critic_warmup=40), seed=0)
+    agent.learn(100)  # the first feedback round (and the warm-up) happens at step 100
+    xi = None if agent.conservative is None else agent.conservative.nets.q.state_dict()
+    xi = None if xi is None else {k: v.clone() for k, v in xi.items()}
+    updates, events = agent.backbone.updates, []
+    agent.learn(101, logger=lambda e, s, i: events.append((e, dict(i))))
+    # the warm-up's 40 critic steps, then the env step's own update
+    assert agent.backbone.updates == updates + 40 + 1
+    fb = [i for e, i in events if e == "feedback"]
+    assert fb and fb[0]["warmup_steps"] == 40 and np.isfinite(fb[0]["warmup_critic_loss"])
+    if xi is not None:
+        after = agent.conservative.nets.q.state_dict()
+        assert any(not torch.equal(xi[k], after[k]) for k in xi)
+    # with the warm-up alone (no env step after it) the actor is untouched
+    agent2 = cls(_env(), _cfg(cls, critic_warmup=40), seed=0)
+    agent2.learn(100)
+    before = [p.detach().clone() for p in agent2.backbone.nets.actor.parameters()]
+    critic = [p.detach().clone() for p in agent2.backbone.nets.critic.parameters()]
+    agent2.warmup_critics(10)
+    assert all(torch.equal(a, b) for a, b in zip(before, agent2.backbone.nets.actor.parameters()))
+    assert not all(
+        torch.equal(a, b) for a, b in zip(critic, agent2.backbone.nets.critic.parameters())
+    )
+    # later rounds do not warm up again
+    agent.learn(201, logger=lambda e, s, i: events.append((e, dict(i))))
+    fb = [i for e, i in events if e == "feedback"]
+    assert len(fb) == 2 and "warmup_steps" not in fb[1]
+    with pytest.raises(ConfigError, match="critic_warmup=-1: expected >= 0"):
+        AgentConfig(critic_warmup=-1)
+
+
 def test_configs_saved_before_td3_n_step_keep_one_step_targets():
     saved = AgentConfig().to_dict()
     del saved["td3"]["n_step"]

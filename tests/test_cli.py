@@ -193,9 +193,7 @@ def test_exploration_noise_flags_reach_td3_and_are_refused_elsewhere(tmp_path, c
     )
 
 
-def test_critic_warmup_flag_reaches_the_agent_and_is_refused_for_discrete_agents(
-    tmp_path, capsys
-):
+def test_critic_warmup_flag_reaches_the_agent_and_is_refused_for_discrete_agents(tmp_path, capsys):
     out = tmp_path / "wu"
     rc = main(["train", "--env", "Pendulum-v1", "--steps", "120", "--out", str(out), *TINY,
                "--critic-warmup", "30"])  # fmt: skip

@@ -113,10 +113,9 @@ def test_critic_warmup_fits_critics_on_the_first_reward_and_leaves_the_actor(cls
     before = [p.detach().clone() for p in agent2.backbone.nets.actor.parameters()]
     critic = [p.detach().clone() for p in agent2.backbone.nets.critic.parameters()]
     agent2.warmup_critics(10)
-    assert all(torch.equal(a, b) for a, b in zip(before, agent2.backbone.nets.actor.parameters()))
-    assert not all(
-        torch.equal(a, b) for a, b in zip(critic, agent2.backbone.nets.critic.parameters())
-    )
+    nets = agent2.backbone.nets
+    assert all(torch.equal(a, b) for a, b in zip(before, nets.actor.parameters(), strict=True))
+    assert not all(torch.equal(a, b) for a, b in zip(critic, nets.critic.parameters(), strict=True))
     # later rounds do not warm up again
     agent.learn(201, logger=lambda e, s, i: events.append((e, dict(i))))
     fb = [i for e, i in events if e == "feedback"]

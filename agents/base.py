@@ -6,7 +6,9 @@ Schedule of :meth:`OffPolicyAgent.learn` (PEBBLE's, which STAR keeps; Algorithm 
 2. ``pretrain_steps`` of unsupervised pre-training: the backbone learns from the particle-based
    state-entropy reward (:mod:`agents.common.entropy`) instead of the stored reward;
 3. at ``learn_start = seed_steps + pretrain_steps`` the critic is reset, the first feedback
-   round runs (``env.request_feedback``) and the whole replay buffer is relabelled;
+   round runs (``env.request_feedback``) and the whole replay buffer is relabelled; then
+   ``critic_warmup`` critic-only gradient steps (if any) fit the critics to the first learned
+   reward before the actor trains on them;
 4. every ``feedback_every`` steps after that another round, each followed by relabelling,
    until the env's label budget is spent. STAR also trains its conservative critic and
    regularises the actor from ``learn_start`` on.
@@ -82,11 +84,13 @@ class AgentConfig:
     """Re-initialise the critic when reward learning starts (PEBBLE)."""
     reset_actor: bool = False
     """Also re-initialise the actor then (the pre-trained data is kept)."""
-    critic_warmup: int = 0
+    critic_warmup: int | None = 0
     """Critic-only gradient steps on the relabelled replay right after the first feedback round
     (after the critic reset): the backbone's critics, and STAR's ``Q_xi`` and ``V_xi``, fit the
-    first learned reward before the actor is trained on them. 0: none (PEBBLE's schedule), the
-    actor's first steps on the learned reward then follow freshly initialised critics."""
+    first learned reward before the actor is trained on them. None: half the transitions
+    stored by then (5000 on PEBBLE's 100k-step schedule, whose first round comes at step
+    10000). 0: none (PEBBLE's schedule); the actor's first steps on the learned reward then
+    follow freshly initialised critics."""
     knn_k: int = 5
     """Neighbour rank of the state-entropy reward."""
     log_every: int = 1000
@@ -104,7 +108,7 @@ class AgentConfig:
             if getattr(self, name) < 1:
                 raise ConfigError(f"AgentConfig.{name}={getattr(self, name)}: expected >= 1.")
         for name in ("seed_steps", "pretrain_steps", "critic_warmup"):
-            if getattr(self, name) < 0:
+            if (getattr(self, name) or 0) < 0:
                 raise ConfigError(f"AgentConfig.{name}={getattr(self, name)}: expected >= 0.")
 
     @property
@@ -371,8 +375,11 @@ class OffPolicyAgent:
             return
         self.relabel()
         out = {k: float(v) for k, v in info.items() if np.isscalar(v)}
-        if first and self.cfg.critic_warmup > 0:
-            out.update(self.warmup_critics(self.cfg.critic_warmup))
+        warmup = self.cfg.critic_warmup
+        if first and warmup is None:
+            warmup = self.replay.size // 2
+        if first and warmup:
+            out.update(self.warmup_critics(warmup))
         out.update(
             labels=float(self.pref_env.num_feedback), queries=float(self.pref_env.num_queries)
         )

@@ -120,6 +120,12 @@ def test_critic_warmup_fits_critics_on_the_first_reward_and_leaves_the_actor(cls
     agent.learn(201, logger=lambda e, s, i: events.append((e, dict(i))))
     fb = [i for e, i in events if e == "feedback"]
     assert len(fb) == 2 and "warmup_steps" not in fb[1]
+    # None: half the transitions stored when the first round runs
+    auto = cls(_env(), _cfg(cls, critic_warmup=None), seed=0)
+    auto.learn(100)
+    updates = auto.backbone.updates
+    auto.learn(101)
+    assert auto.backbone.updates == updates + 50 + 1
     with pytest.raises(ConfigError, match="critic_warmup=-1: expected >= 0"):
         AgentConfig(critic_warmup=-1)
 

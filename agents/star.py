@@ -67,10 +67,17 @@ class STAR(OffPolicyAgent):
 
     @classmethod
     def default_config(cls) -> AgentConfig:
-        """TD3 backbone, ``beta = 6``, ``eta = 0.1`` (Table 8b), PEBBLE's schedule."""
-        return AgentConfig(backbone="td3", star=STARConfig())
+        """TD3 backbone, ``beta = 6``, ``eta = 0.1`` (Table 8b), PEBBLE's schedule, and a critic
+        warm-up on the first learned reward (``critic_warmup=None``: half the transitions then
+        stored, 5000 steps on the 100k-step schedule).
+
+        Without the warm-up the pre-trained deterministic actor follows freshly reset critics
+        on the first rewards and, on dm_control cheetah-run, often falls to a still posture for
+        several episodes (``benchmarks/README.md``, "A critic warm-up before the actor")."""
+        return AgentConfig(backbone="td3", star=STARConfig(), critic_warmup=None)
 
     @classmethod
     def sac_config(cls) -> AgentConfig:
-        """The SAC-backbone variant of :meth:`default_config`."""
-        return replace(cls.default_config(), backbone="sac")
+        """The SAC-backbone variant of :meth:`default_config` (without the critic warm-up, which
+        was measured on TD3 only)."""
+        return replace(cls.default_config(), backbone="sac", critic_warmup=0)

@@ -50,7 +50,7 @@ __all__ = ["TrainSpec", "ALGOS", "schedule_for", "train"]
 # for no PreferenceEnv, registered discrete agent for Discrete action spaces).
 ALGOS: dict[str, tuple[str, dict[str, Any], float | None, str | None]] = {
     "star": ("star", {}, 0.05, "star-discrete"),
-    "star-sac": ("star", {"backbone": "sac"}, 0.05, "star-discrete"),
+    "star-sac": ("star", {"backbone": "sac", "critic_warmup": 0}, 0.05, "star-discrete"),
     "star-no-pmr": ("star", {}, 0.0, None),
     "star-no-pr": ("star", {"star": None}, 0.05, None),
     "star-no-both": ("star", {"star": None}, 0.0, None),
@@ -92,7 +92,8 @@ class TrainSpec:
     critic_warmup: int | None = None
     """Continuous agents: critic-only gradient steps on the relabelled replay after the first
     feedback round, before the actor trains on the learned reward (``AgentConfig.critic_warmup``;
-    unset: the algo's default, 0)."""
+    unset: the algo's default: half the transitions stored by then for STAR on TD3 and its
+    ablations, 0 for the others)."""
     reward_updates: int = 200
     """Epochs per reward-model update."""
     normalize_reward_inputs: bool = True

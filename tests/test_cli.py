@@ -202,6 +202,11 @@ def test_critic_warmup_flag_reaches_the_agent_and_is_refused_for_discrete_agents
     rows = [json.loads(line) for line in (out / "metrics.jsonl").read_text().splitlines()]
     warm = [r for r in rows if r["event"] == "feedback" and "warmup_steps" in r]
     assert len(warm) == 1 and warm[0]["warmup_steps"] == 30
+    for algo, expected in (("star", None), ("star-no-pr", None), ("star-sac", 0), ("pebble", 0)):
+        rc = main(["train", "--env", "Pendulum-v1", "--algo", algo, "--steps", "60",
+                   "--out", str(tmp_path / algo), *TINY])  # fmt: skip
+        cfg = json.loads((tmp_path / algo / "config.json").read_text())["agent_config"]
+        assert rc == 0 and cfg["critic_warmup"] == expected, algo
     capsys.readouterr()
     rc = main(["train", "--env", "CartPole-v1", "--steps", "120", "--out", str(tmp_path / "d"),
                *TINY, "--critic-warmup", "30"])  # fmt: skip

@@ -210,4 +210,8 @@ def test_config_dict_roundtrip_and_paper_scale():
     big = cfg.paper_scale()
     assert big.td3.hidden_sizes == (1024, 1024) and big.star.batch_size == 1024
     assert STAR.default_config().star.beta == 6.0 and STAR.default_config().star.eta == 0.1
+    # the critic warm-up is STAR-on-TD3's default only (measured there)
+    assert STAR.default_config().critic_warmup is None
+    assert STAR.sac_config().critic_warmup == 0 and PEBBLE.default_config().critic_warmup == 0
+    assert SACTrue.default_config().critic_warmup == 0
     assert find_preference_env(gym.wrappers.ClipAction(_env())) is not None

@@ -375,11 +375,11 @@ class OffPolicyAgent:
             return
         self.relabel()
         out = {k: float(v) for k, v in info.items() if np.isscalar(v)}
-        warmup = self.cfg.critic_warmup
-        if first and warmup is None:
-            warmup = self.replay.size // 2
-        if first and warmup:
-            out.update(self.warmup_critics(warmup))
+        if first:
+            warmup = self.cfg.critic_warmup
+            warmup = self.replay.size // 2 if warmup is None else warmup
+            if warmup:
+                out.update(self.warmup_critics(warmup))
         out.update(
             labels=float(self.pref_env.num_feedback), queries=float(self.pref_env.num_queries)
         )
@@ -407,11 +407,7 @@ class OffPolicyAgent:
             batch = self._sample(self.backbone.cfg.batch_size, n_step)
             losses.append(self.backbone.update_critic(batch)["critic_loss"])
             if self.conservative is not None:
-                star_cfg = self.conservative.cfg
-                xi_batch = batch
-                if star_cfg.batch_size != self.backbone.cfg.batch_size or n_step > 1:
-                    xi_batch = self._sample(star_cfg.batch_size)
-                self.conservative.update(xi_batch)
+                self._update_conservative(batch, n_step)
         tail = losses[-max(1, n // 10) :]
         return {"warmup_steps": float(n), "warmup_critic_loss": float(np.mean(tail))}
 
@@ -427,6 +423,15 @@ class OffPolicyAgent:
             batch["reward"] = batch["reward"] * self.reward_scale
         return batch
 
+    def _update_conservative(self, batch: dict[str, torch.Tensor], n_step: int) -> dict[str, float]:
+        """One step of STAR's ``Q_xi`` / ``V_xi`` on ``batch`` (the backbone's), or on a batch of
+        their own size when the sizes differ or ``batch`` holds ``n_step > 1`` returns (Eq. (9)
+        needs one-step transitions)."""
+        assert self.conservative is not None
+        if self.conservative.cfg.batch_size != self.backbone.cfg.batch_size or n_step > 1:
+            batch = self._sample(self.conservative.cfg.batch_size)
+        return self.conservative.update(batch)
+
     def _update(self) -> None:
         entropy_reward = self.pretraining and self.cfg.pretrain_steps > 0
         # the entropy reward is per transition: one-step targets while it is in use
@@ -438,12 +443,8 @@ class OffPolicyAgent:
             particles = torch.from_numpy(self.replay.obs[: self.replay.size]).to(self.device)
             batch["reward"] = self.entropy(batch["next_obs"], particles)
         if self.conservative is not None and not self.pretraining:
-            star_cfg = self.conservative.cfg
-            if self.num_steps % star_cfg.update_every == 0:
-                xi_batch = batch  # Eq. (9) needs one-step transitions
-                if star_cfg.batch_size != self.backbone.cfg.batch_size or n_step > 1:
-                    xi_batch = self._sample(star_cfg.batch_size)
-                info.update(self.conservative.update(xi_batch))
+            if self.num_steps % self.conservative.cfg.update_every == 0:
+                info.update(self._update_conservative(batch, n_step))
             sigma = getattr(self.backbone, "policy_std", None)
             regularizer = self.conservative.regularizer(self.backbone.kind, sigma)
         info.update(self.backbone.update(batch, regularizer))

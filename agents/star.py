@@ -40,6 +40,7 @@ __all__ = [
     "STAR",
     "STARConfig",
     "ABLATIONS",
+    "SAC_VARIANT",
     "ConservativeCritic",
     "conservative_q_loss",
     "gumbel_value_loss",
@@ -55,6 +56,10 @@ ABLATIONS: dict[str, tuple[bool, float]] = {
     "star-no-pr": (False, 0.05),
     "star-no-both": (False, 0.0),
 }
+
+SAC_VARIANT: dict[str, object] = {"backbone": "sac", "critic_warmup": 0}
+"""How STAR on SAC differs from :meth:`STAR.default_config`: the SAC backbone, and no critic
+warm-up (it was measured on TD3 only)."""
 
 
 @register("star")
@@ -78,6 +83,5 @@ class STAR(OffPolicyAgent):
 
     @classmethod
     def sac_config(cls) -> AgentConfig:
-        """The SAC-backbone variant of :meth:`default_config` (without the critic warm-up, which
-        was measured on TD3 only)."""
-        return replace(cls.default_config(), backbone="sac", critic_warmup=0)
+        """The SAC-backbone variant of :meth:`default_config` (:data:`SAC_VARIANT`)."""
+        return replace(cls.default_config(), **SAC_VARIANT)

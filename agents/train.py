@@ -42,6 +42,7 @@ from agents import registry
 from agents.common.envs import make_base_env, make_env
 from agents.evaluation import evaluate
 from agents.presets import with_env_defaults
+from agents.star import SAC_VARIANT
 from pbrl_gym.errors import ConfigError
 
 __all__ = ["TrainSpec", "ALGOS", "schedule_for", "train"]
@@ -50,7 +51,7 @@ __all__ = ["TrainSpec", "ALGOS", "schedule_for", "train"]
 # for no PreferenceEnv, registered discrete agent for Discrete action spaces).
 ALGOS: dict[str, tuple[str, dict[str, Any], float | None, str | None]] = {
     "star": ("star", {}, 0.05, "star-discrete"),
-    "star-sac": ("star", {"backbone": "sac", "critic_warmup": 0}, 0.05, "star-discrete"),
+    "star-sac": ("star", dict(SAC_VARIANT), 0.05, "star-discrete"),
     "star-no-pmr": ("star", {}, 0.0, None),
     "star-no-pr": ("star", {"star": None}, 0.05, None),
     "star-no-both": ("star", {"star": None}, 0.0, None),

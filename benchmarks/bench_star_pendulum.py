@@ -28,6 +28,7 @@ import torch
 
 from agents import STAR, evaluate
 from agents.common.envs import make_env
+from agents.star import SAC_VARIANT
 
 __all__ = ["main", "run_variant", "DEFAULT_VARIANTS"]
 
@@ -40,7 +41,7 @@ DEFAULT_VARIANTS: dict[str, dict] = {
     "exploration noise 0.5": {"td3": {"exploration_noise": 0.5}},
     "eta 1.0": {"star": {"eta": 1.0}},
     "200 labels, 25 per round": {"labels": 200, "queries": 25},
-    "SAC backbone (reference)": {"backbone": "sac"},
+    "SAC backbone (reference)": dict(SAC_VARIANT),
     "uniform query sampling": {"sampler": "uniform"},
     "pink noise 0.3": {"td3": {"noise_exponent": 1.0, "exploration_noise": 0.3}},
 }
@@ -101,7 +102,7 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     torch.set_num_threads(1)
     if args.diagnose:
-        for name, over in (("TD3 (default)", {}), ("SAC", {"backbone": "sac"})):
+        for name, over in (("TD3 (default)", {}), ("SAC", dict(SAC_VARIANT))):
             for seed in args.seeds:
                 print(f"{name}, seed {seed}:", flush=True)
                 evals = run_variant(over, seed, steps=6000, logger=_diagnose)

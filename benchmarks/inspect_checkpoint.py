@@ -5,9 +5,14 @@ deterministic policy sits near the action bounds, whether the learned reward dep
 action (the policy's, the replayed and uniformly random actions on the same states), and how
 well the learned reward tracks the true one over the replay buffer and over its latest steps.
 
+``--episodes`` scores every stored 1000-step episode under the checkpoint's final reward model:
+how well the ensemble mean ranks the episodes by true return, and whether an ensemble-pessimistic
+reward (mean - k * std over the members) ranks them better.
+
 Usage:
     python benchmarks/inspect_checkpoint.py runs/star/checkpoint.pt
     python benchmarks/inspect_checkpoint.py --queries runs/star/checkpoint.pt   # query rounds
+    python benchmarks/inspect_checkpoint.py --episodes runs/star/checkpoint.pt  # episode ranking
 """
 
 from __future__ import annotations
@@ -65,6 +70,57 @@ def query_rounds(path: str, per_round: int = 10) -> list[tuple[float, float]]:
     ]  # fmt: skip
 
 
+def _rank_corr(a: np.ndarray, b: np.ndarray) -> float:
+    """Spearman's rank correlation (no ties expected in float returns)."""
+    ra, rb = np.argsort(np.argsort(a)), np.argsort(np.argsort(b))
+    return float(np.corrcoef(ra, rb)[0, 1])
+
+
+def _pair_accuracy(true: np.ndarray, learned: np.ndarray, min_gap: float) -> float:
+    """Share of episode pairs whose true returns differ by more than ``min_gap`` that the
+    learned returns order the same way (NaN when there is no such pair)."""
+    dt, dl = true[:, None] - true[None, :], learned[:, None] - learned[None, :]
+    wide = dt > min_gap
+    return float((dl[wide] > 0).mean()) if wide.any() else float("nan")
+
+
+def episode_ranking(
+    path: str,
+    penalties: tuple[float, ...] = (0.0, 0.5, 1.0, 2.0, 4.0),
+    episode_len: int = 1000,
+    late_from: int = 30,
+    min_gap: float = 20.0,
+) -> dict[str, float]:
+    """Rank correlation, over the stored episodes, of the true return with the final reward
+    model's return ``sum(mean - k * std)`` for each penalty ``k`` (all episodes, and episodes
+    from ``late_from`` on), the share of late episode pairs more than ``min_gap`` apart in true
+    return that each orders correctly (unlike a rank correlation, it does not fall when the
+    late episodes score alike), plus the best episode (by true return) against the last ten."""
+    agent = agents.load(path)
+    rep, n = agent.replay, agent.replay.size
+    model = agent.pref_env.reward_model
+    obs_feat = model.encoder.encode_obs(rep.obs[:n])
+    act_feat = model.encoder.encode_act(agent.to_env_action(rep.act[:n]))
+    x = np.concatenate([obs_feat, act_feat, np.zeros((n, 1), np.float32)], axis=1)
+    members = model.member_rewards(x)
+    e = n // episode_len
+    per_episode = lambda v: v[: e * episode_len].reshape(e, episode_len).sum(axis=1)  # noqa: E731
+    true = per_episode(rep.true_reward[:n])
+    mean, std = per_episode(members.mean(0)), per_episode(members.std(0))
+    late = np.arange(e) >= late_from
+    out: dict[str, float] = {"episodes": float(e)}
+    for k in penalties:
+        out[f"rank_all_k{k:g}"] = _rank_corr(true, mean - k * std)
+        out[f"rank_late_k{k:g}"] = _rank_corr(true[late], mean[late] - k * std[late])
+        out[f"pairs_late_k{k:g}"] = _pair_accuracy(true[late], mean[late] - k * std[late], min_gap)
+    best = int(np.argmax(true))
+    out.update(best_episode=float(best), best_true=float(true[best]),
+               best_learned=float(mean[best]), best_std=float(std[best]),
+               last10_true=float(true[-10:].mean()), last10_learned=float(mean[-10:].mean()),
+               last10_std=float(std[-10:].mean()))  # fmt: skip
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("checkpoints", nargs="+")
@@ -72,12 +128,20 @@ def main(argv: list[str] | None = None) -> int:
         "--queries", action="store_true",
         help="per feedback round: mean true return of the queried segments / gap in a pair",
     )  # fmt: skip
+    p.add_argument(
+        "--episodes", action="store_true",
+        help="rank the stored episodes by the final learned reward, with ensemble pessimism",
+    )  # fmt: skip
     args = p.parse_args(argv)
     torch.set_num_threads(1)
     for path in args.checkpoints:
         if args.queries:
             rounds = " ".join(f"{m:.2f}/{g:.2f}" for m, g in query_rounds(path))
             print(f"{path}: {rounds}")
+            continue
+        if args.episodes:
+            figures = episode_ranking(path)
+            print(json.dumps({"checkpoint": path, **{k: round(v, 3) for k, v in figures.items()}}))
             continue
         print(json.dumps({"checkpoint": path, **{k: round(v, 4) for k, v in
                                                  inspect(path).items()}}))  # fmt: skip

@@ -9,10 +9,16 @@ well the learned reward tracks the true one over the replay buffer and over its 
 how well the ensemble mean ranks the episodes by true return, and whether an ensemble-pessimistic
 reward (mean - k * std over the members) ranks them better.
 
+``--regularizer`` (STAR on TD3) compares the two terms of the actor's loss on replayed states: the
+action gradient of ``min_j Q_theta(s, a)`` and that of the policy regulariser's ``Q_xi(s, a)`` at
+``a = pi(s)``. When the two point the same way the regulariser only rescales the actor's gradient,
+which Adam's per-parameter normalisation then largely undoes.
+
 Usage:
     python benchmarks/inspect_checkpoint.py runs/star/checkpoint.pt
     python benchmarks/inspect_checkpoint.py --queries runs/star/checkpoint.pt   # query rounds
     python benchmarks/inspect_checkpoint.py --episodes runs/star/checkpoint.pt  # episode ranking
+    python benchmarks/inspect_checkpoint.py --regularizer runs/star/checkpoint.pt  # PR vs critic
 """
 
 from __future__ import annotations
@@ -24,8 +30,9 @@ import numpy as np
 import torch
 
 import agents
+from agents.base import OffPolicyAgent
 
-__all__ = ["inspect", "main"]
+__all__ = ["agent_regularizer_alignment", "inspect", "main", "regularizer_alignment"]
 
 
 def inspect(path: str, states: int = 3000, recent: int = 5000, seed: int = 0) -> dict[str, float]:
@@ -121,6 +128,54 @@ def episode_ranking(
     return out
 
 
+def regularizer_alignment(path: str, states: int = 4096, seed: int = 0) -> dict[str, float]:
+    """:func:`agent_regularizer_alignment` of the agent a checkpoint holds."""
+    return agent_regularizer_alignment(agents.load(path), states, seed)
+
+
+def agent_regularizer_alignment(
+    agent: OffPolicyAgent, states: int = 4096, seed: int = 0
+) -> dict[str, float]:
+    """On ``states`` replayed states of a STAR agent on TD3: the mean cosine between the action
+    gradients ``g_theta = d min_j Q_theta(s, a) / da`` and ``g_xi = d Q_xi(s, a) / da`` at
+    ``a = pi(s)``, the share of states where they point the same way, the ratio of their norms,
+    and the same cosine and norm ratio for the two terms' gradients on the actor's parameters
+    (the regulariser's with its weight ``eta``)."""
+    if agent.backbone.kind != "td3" or agent.conservative is None:
+        raise ValueError(
+            f"--regularizer expects STAR on TD3 with PR on; got backbone "
+            f"{agent.backbone.kind!r} with PR {'on' if agent.conservative else 'off'}."
+        )
+    rep, n = agent.replay, agent.replay.size
+    idx = np.random.default_rng(seed).integers(0, n, states)
+    obs = torch.from_numpy(rep.obs[idx])
+    nets, q_xi, eta = agent.backbone.nets, agent.conservative.nets.q, agent.conservative.cfg.eta
+    with torch.no_grad():
+        a0 = agent.backbone.policy_action(obs)
+    a = a0.clone().requires_grad_(True)
+    (g_theta,) = torch.autograd.grad(nets.critic.min(obs, a).sum(), a)
+    a = a0.clone().requires_grad_(True)
+    (g_xi,) = torch.autograd.grad(q_xi(obs, a).sum(), a)
+    cos = torch.nn.functional.cosine_similarity(g_theta, g_xi, dim=-1)
+    params = [p for p in nets.actor.parameters() if p.requires_grad]
+
+    def flat_grad(loss: torch.Tensor) -> torch.Tensor:
+        return torch.cat([g.reshape(-1) for g in torch.autograd.grad(loss, params)])
+
+    mean_action = lambda: torch.tanh(nets.actor.net(obs))  # noqa: E731
+    p_theta = flat_grad(-nets.critic.min(obs, mean_action()).mean())
+    p_xi = flat_grad(-eta * q_xi(obs, mean_action()).mean())
+    return {
+        "steps": float(agent.num_steps),
+        "eta": float(eta),
+        "action_cos": float(cos.mean()),
+        "action_same_way": float((cos > 0).float().mean()),
+        "action_norm_ratio_xi_theta": float(g_xi.norm(dim=-1).mean() / g_theta.norm(dim=-1).mean()),
+        "param_cos": float(torch.nn.functional.cosine_similarity(p_theta, p_xi, dim=0)),
+        "param_norm_ratio_reg_actor": float(p_xi.norm() / p_theta.norm()),
+    }
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("checkpoints", nargs="+")
@@ -132,12 +187,20 @@ def main(argv: list[str] | None = None) -> int:
         "--episodes", action="store_true",
         help="rank the stored episodes by the final learned reward, with ensemble pessimism",
     )  # fmt: skip
+    p.add_argument(
+        "--regularizer", action="store_true",
+        help="STAR on TD3: how the policy regulariser's gradient relates to the critic's",
+    )  # fmt: skip
     args = p.parse_args(argv)
     torch.set_num_threads(1)
     for path in args.checkpoints:
         if args.queries:
             rounds = " ".join(f"{m:.2f}/{g:.2f}" for m, g in query_rounds(path))
             print(f"{path}: {rounds}")
+            continue
+        if args.regularizer:
+            figures = regularizer_alignment(path)
+            print(json.dumps({"checkpoint": path, **{k: round(v, 4) for k, v in figures.items()}}))
             continue
         if args.episodes:
             figures = episode_ranking(path)

@@ -75,9 +75,8 @@ class STARConfig:
     """Temperature of the in-sample soft maximum T^beta (Eq. (8))."""
     eta: float = 0.1
     """Weight of the KL policy regulariser (Eq. (10)); 0 disables policy regularisation. On
-    dm_control cheetah-run at 100k steps, eta 1 learns about half as fast as 0.1: ``Q_xi``
-    trails ``Q_theta`` for half the run (``benchmarks/README.md``, "The policy regulariser's
-    weight eta")."""
+    dm_control cheetah-run at 100k steps eta 1 ends below 0.1 and 0 on the mean, and 0.1 is
+    level with 0 (``benchmarks/README.md``, "The policy regulariser's weight eta")."""
     estimator: Literal["gumbel", "sarsa"] = "gumbel"
     """How T^beta is estimated: a value net fit by Gumbel regression, or Q_xi(s', a')."""
     hidden_sizes: tuple[int, ...] = (256, 256)

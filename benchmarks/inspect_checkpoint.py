@@ -11,8 +11,8 @@ reward (mean - k * std over the members) ranks them better.
 
 ``--regularizer`` (STAR on TD3) compares the two terms of the actor's loss on replayed states: the
 action gradient of ``min_j Q_theta(s, a)`` and that of the policy regulariser's ``Q_xi(s, a)`` at
-``a = pi(s)``. When the two point the same way the regulariser only rescales the actor's gradient,
-which Adam's per-parameter normalisation then largely undoes.
+``a = pi(s)``. When the two point the same way the regulariser mostly rescales the actor's
+gradient; when they do not, it moves the actor towards other actions.
 
 Usage:
     python benchmarks/inspect_checkpoint.py runs/star/checkpoint.pt
@@ -150,21 +150,19 @@ def agent_regularizer_alignment(
     idx = np.random.default_rng(seed).integers(0, n, states)
     obs = torch.from_numpy(rep.obs[idx])
     nets, q_xi, eta = agent.backbone.nets, agent.conservative.nets.q, agent.conservative.cfg.eta
-    with torch.no_grad():
-        a0 = agent.backbone.policy_action(obs)
-    a = a0.clone().requires_grad_(True)
+    mean = nets.actor(obs)  # pi(s), with the actor's graph
+    a = mean.detach().requires_grad_(True)
     (g_theta,) = torch.autograd.grad(nets.critic.min(obs, a).sum(), a)
-    a = a0.clone().requires_grad_(True)
     (g_xi,) = torch.autograd.grad(q_xi(obs, a).sum(), a)
     cos = torch.nn.functional.cosine_similarity(g_theta, g_xi, dim=-1)
     params = [p for p in nets.actor.parameters() if p.requires_grad]
 
     def flat_grad(loss: torch.Tensor) -> torch.Tensor:
-        return torch.cat([g.reshape(-1) for g in torch.autograd.grad(loss, params)])
+        grads = torch.autograd.grad(loss, params, retain_graph=True)  # the actor graph is shared
+        return torch.cat([g.reshape(-1) for g in grads])
 
-    mean_action = lambda: torch.tanh(nets.actor.net(obs))  # noqa: E731
-    p_theta = flat_grad(-nets.critic.min(obs, mean_action()).mean())
-    p_xi = flat_grad(-eta * q_xi(obs, mean_action()).mean())
+    p_theta = flat_grad(-nets.critic.min(obs, mean).mean())
+    p_xi = flat_grad(-eta * q_xi(obs, mean).mean())
     return {
         "steps": float(agent.num_steps),
         "eta": float(eta),

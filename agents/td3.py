@@ -57,7 +57,10 @@ class TD3Config:
     noise_clip: float = 0.5
     """Clip of the target-policy smoothing noise."""
     exploration_noise: float = 0.1
-    """Per-step std of the exploration noise; also the std of STAR's Gaussian policy view."""
+    """Per-step std of the exploration noise; also the std of STAR's Gaussian policy view. On
+    dm_control cheetah-run STAR with 0.2 after pre-training (``pretrain_noise=0.1``) ended
+    higher on 4 of 8 seeds, with less spread across them (``benchmarks/README.md``, "More
+    exploration after pre-training")."""
     pretrain_noise: float | None = None
     """Per-step std of the exploration noise while the agent pre-trains on the state-entropy
     reward (before reward learning starts); None: ``exploration_noise``. Only the executed

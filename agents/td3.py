@@ -59,8 +59,9 @@ class TD3Config:
     exploration_noise: float = 0.1
     """Per-step std of the exploration noise; also the std of STAR's Gaussian policy view. On
     dm_control cheetah-run STAR with 0.2 after pre-training (``pretrain_noise=0.1``) ended
-    higher on 4 of 8 seeds, with less spread across them (``benchmarks/README.md``, "More
-    exploration after pre-training")."""
+    higher on the mean over 14 seeds (ahead on 8) with less spread, but lower on the mean of
+    six seeds of the default HalfCheetah-v5 job (``benchmarks/README.md``, "Exploration noise
+    0.2 after pre-training over 14 seeds"), so the default stays 0.1."""
     pretrain_noise: float | None = None
     """Per-step std of the exploration noise while the agent pre-trains on the state-entropy
     reward (before reward learning starts); None: ``exploration_noise``. Only the executed

@@ -2,8 +2,9 @@
 re-evaluated on many more episodes.
 
 ``pbrl-gym train`` ends with a 5-episode deterministic evaluation (reset seeds ``10_000 +
-steps`` and on). This script loads each run's ``checkpoint.pt``, checks that it reproduces that
-figure (the same reset seeds must give the same return as the run's ``eval.json``), then runs
+steps`` and on). This script loads each run's ``checkpoint.pt``, replays that evaluation and
+reports its return next to the run's ``eval.json`` figure (the same reset seeds should give the
+same return; the two are printed side by side, not compared), then runs
 ``--episodes`` more deterministic episodes from reset seeds ``--seed`` and on, and prints per run:
 the run's own 5-episode figure, the mean and std of the new episodes' true returns, their range,
 and the std that a 5-episode mean of them has (the evaluation noise of the run's figure).
@@ -61,10 +62,11 @@ def evaluate_run(run: Path, episodes: int, seed: int, fall_share: float) -> dict
     """The figures of one run folder (see the module docstring)."""
     agent = agents.load(str(run / "checkpoint.pt"))
     own = json.loads((run / "eval.json").read_text())
-    env_id = json.loads((run / "config.json").read_text())["spec"]["env"]
+    spec = json.loads((run / "config.json").read_text())["spec"]
+    env_id = spec["env"]
     env = make_base_env(env_id)
     # the run's own final evaluation: 5 episodes (TrainSpec.eval_episodes) from 10_000 + steps
-    n_own = int(json.loads((run / "config.json").read_text())["spec"].get("eval_episodes", 5))
+    n_own = int(spec.get("eval_episodes", 5))
     again, _ = _returns(agent, env, n_own, 10_000 + int(own["steps"]))
     new, rollouts = _returns(agent, env, episodes, seed)
     env.close()

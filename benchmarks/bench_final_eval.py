@@ -15,7 +15,8 @@ flattened ``position``, more than 90 degrees from upright), an episode counting 
 that share exceeds ``--fall-share``, and the mean return of the episodes without a fall.
 
 With ``--pair A,B`` (two algorithm names, run folders named ``ALGO-sSEED``) it adds the paired
-differences A - B over the seeds both have, on the 5-episode figures and on the new means.
+differences A - B over the seeds both have, on the 5-episode figures and on the new means, with
+the exact one-sided sign-flip p that A leads (``benchmarks/paired.py``).
 Saves everything to ``--out`` (JSON).
 
 Usage:
@@ -36,6 +37,7 @@ import torch
 
 import agents
 from agents.common.envs import make_base_env
+from benchmarks.paired import paired_summary
 from pbrl_gym.evaluation import collect_rollouts
 
 __all__ = ["evaluate_run", "main", "upside_down_share"]
@@ -101,16 +103,10 @@ def _paired(results: dict[str, dict], a: str, b: str) -> dict:
         return found
 
     ra, rb = by_seed(a), by_seed(b)
-    seeds = sorted(set(ra) & set(rb))
-    out: dict = {"seeds": seeds}
+    out: dict = {"seeds": sorted(set(ra) & set(rb))}
     for key in ("own_5", "mean"):
-        d = np.array([ra[s][key] - rb[s][key] for s in seeds])
-        out[key] = {
-            "diff": d.tolist(),
-            "mean": float(d.mean()) if len(d) else float("nan"),
-            "ahead": int((d > 0).sum()),
-            "se": float(d.std(ddof=1) / np.sqrt(len(d))) if len(d) > 1 else float("nan"),
-        }
+        out[key] = paired_summary({s: r[key] for s, r in ra.items()},
+                                  {s: r[key] for s, r in rb.items()})  # fmt: skip
     return out
 
 
@@ -146,7 +142,8 @@ def main(argv: list[str] | None = None) -> None:
         for key in ("own_5", "mean"):
             q = pr[key]
             print(f"{a} - {b}, {key}, seeds {pr['seeds']}: {q['mean']:+.1f} "
-                  f"(ahead on {q['ahead']} of {len(pr['seeds'])}, SE {q['se']:.1f})")  # fmt: skip
+                  f"(ahead on {q['ahead']} of {len(pr['seeds'])}, SE {q['se']:.1f}, "
+                  f"sign-flip p {q['p']:.4f})")  # fmt: skip
     if args.out:
         Path(args.out).write_text(json.dumps(report, indent=1))
 

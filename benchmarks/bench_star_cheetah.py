@@ -11,6 +11,10 @@ seeds made at different times aggregate into one table without copying them;
 ``--also ALGO=DIR`` reads only that algorithm's runs from ``DIR`` (e.g. when ``DIR`` holds runs
 of the same algorithm made with other flags).
 
+``--pair A,B`` (repeatable) adds the paired comparison of A against B over the seeds both ran,
+on the final evaluation and on the late training episodes: mean difference, seeds ahead, SE and
+the exact one-sided sign-flip p that A leads (``benchmarks/paired.py``).
+
 An algorithm ``name:sampler`` runs ``--algo name --sampler sampler`` (folder ``name-sampler-sK``),
 e.g. ``star:uniform`` for STAR on TD3 with uniform queries.
 
@@ -28,6 +32,8 @@ import sys
 import time
 
 import numpy as np
+
+from benchmarks.paired import paired_summary
 
 __all__ = ["main"]
 
@@ -90,6 +96,30 @@ def _q_curve_table(results: dict) -> str:
     return "\n".join(lines)
 
 
+def _pair_table(results: dict, pairs: list[tuple[str, str]]) -> str:
+    """The paired comparisons ``A - B`` of ``pairs`` as a Markdown table."""
+    lines = ["| A - B | figure | seeds | mean difference | A ahead | SE | sign-flip p (A > B) |",
+             "|---|---|---|---|---|---|---|"]  # fmt: skip
+    for a, b in pairs:
+        for key, label in (("returns", "final true return"), ("train_late", "late training")):
+            by_seed = [dict(zip(results[m]["seeds"], results[m][key], strict=True)) for m in (a, b)]
+            q = paired_summary(*by_seed)
+            lines.append(f"| {a} - {b} | {label} | {q['n']} | {q['mean']:+.1f} | {q['ahead']} | "
+                         f"{q['se']:.1f} | {q['p']:.4f} |")  # fmt: skip
+    return "\n".join(lines)
+
+
+def _parse_pairs(entries: list[str], algos: list[str]) -> list[tuple[str, str]]:
+    pairs = []
+    for e in entries:
+        a, sep, b = e.partition(",")
+        if not sep or a not in algos or b not in algos or a == b:
+            raise SystemExit(f"--pair expects A,B with two different names from --algos {algos}, "
+                             f"got {e!r}")  # fmt: skip
+        pairs.append((a, b))
+    return pairs
+
+
 def _late_training_return(rows: list[dict], steps: float) -> float | None:
     """Mean true return of the training episodes that ended in the last 10% of ``steps``
     (exploration on; less noisy than the final evaluation of one policy)."""
@@ -141,8 +171,12 @@ def main(argv: list[str] | None = None) -> int:
                    help="another result folder (DIR, or ALGO=DIR for one algorithm's runs) to "
                         "read runs from that --out lacks; repeatable, nothing found there is "
                         "rerun")  # fmt: skip
+    p.add_argument("--pair", action="append", default=[], metavar="A,B",
+                   help="paired comparison A - B over the seeds both ran, with the exact "
+                        "one-sided sign-flip p that A leads; repeatable")  # fmt: skip
     args = p.parse_args(argv)
     algos, seeds = args.algos.split(","), [int(s) for s in args.seeds.split(",")]
+    pairs = _parse_pairs(args.pair, algos)
     extra = args.extra.split() if args.extra else []
     if args.feedback_every:
         extra += ["--feedback-every", str(args.feedback_every)]
@@ -188,9 +222,11 @@ def main(argv: list[str] | None = None) -> int:
                     "q_curve": [],
                     "train_late": [],
                     "runs": [],
+                    "seeds": [],
                 },
             )
             r["runs"].append(d)
+            r["seeds"].append(s)
             r["train_late"].append(_late_training_return(rows, ev["steps"]))
             r["q_curve"].append({
                 str(x["step"]): (x["q/estimate"], x["q/learned_discounted"]) for x in rows
@@ -205,6 +241,10 @@ def main(argv: list[str] | None = None) -> int:
         table += ("\n\nQ overestimation over training (Figure 5b; means over the seeds above "
                   "of Q and of the learned-reward return, then their ratio; 1-episode "
                   "evaluations, the last one 5 episodes):\n\n" + curve)  # fmt: skip
+    pairs = [(a, b) for a, b in pairs if a in results and b in results]
+    if pairs:
+        table += ("\n\nPaired by seed (one-sided exact sign-flip p over all sign patterns of the "
+                  "per-seed differences):\n\n" + _pair_table(results, pairs))  # fmt: skip
     header = (f"{args.env}, {args.steps} steps, {args.feedback} labels, seeds {args.seeds}, "
               f"extra flags: {' '.join(extra) or '-'}")  # fmt: skip
     if args.also:

@@ -61,7 +61,9 @@ class TD3Config:
     dm_control cheetah-run STAR with 0.2 after pre-training (``pretrain_noise=0.1``) ended
     higher on the mean over 14 seeds (ahead on 8) with less spread, but lower on the mean of
     six seeds of the default HalfCheetah-v5 job (``benchmarks/README.md``, "Exploration noise
-    0.2 after pre-training over 14 seeds"), so the default stays 0.1."""
+    0.2 after pre-training over 14 seeds"), so the default stays 0.1. Against PEBBLE over 42
+    cheetah-run seeds it scored 200.2 to 178.2, a lead the seeds' spread leaves unproven
+    (sign-flip p 0.090; "Seed 41 and the third look")."""
     pretrain_noise: float | None = None
     """Per-step std of the exploration noise while the agent pre-trains on the state-entropy
     reward (before reward learning starts); None: ``exploration_noise``. Only the executed

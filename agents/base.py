@@ -307,7 +307,9 @@ class OffPolicyAgent:
             if t < cfg.seed_steps:
                 a = self.rng.uniform(-1.0, 1.0, self.act_dim).astype(np.float32)
             else:
-                a = self.backbone.act(self._obs, pretraining=self.pretraining)
+                a = self.backbone.act(
+                    self._obs, pretraining=self.pretraining, labels_spent=self.labels_spent
+                )
             next_obs, r, terminated, truncated, info = env.step(self.to_env_action(a))
             next_obs = np.asarray(next_obs, np.float32).reshape(-1)
             true_r = float(info.get("true_reward", r))
@@ -348,6 +350,18 @@ class OffPolicyAgent:
         """True from the start until reward learning starts (learned-reward agents only): the
         phase of state-entropy pre-training, without STAR's regularisation."""
         return self.cfg.learned_reward and not self.reward_learning_started
+
+    @property
+    def labels_spent(self) -> bool:
+        """True once a learned-reward agent's env has asked its whole label budget: the reward
+        model no longer changes, and a TD3 backbone explores with ``final_noise``."""
+        pref = self.pref_env
+        return (
+            self.cfg.learned_reward
+            and pref is not None
+            and self.reward_learning_started
+            and pref.num_queries >= pref.max_feedback
+        )
 
     def _episode_horizon(self) -> int:
         """Expected episode length: the env's limit, else the longest episode so far (1000)."""

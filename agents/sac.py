@@ -201,12 +201,16 @@ class SAC:
 
     @torch.no_grad()
     def act(
-        self, obs: np.ndarray, deterministic: bool = False, pretraining: bool = False
+        self,
+        obs: np.ndarray,
+        deterministic: bool = False,
+        pretraining: bool = False,
+        labels_spent: bool = False,
     ) -> np.ndarray:
         """Action in ``[-1, 1]^act_dim`` for ``obs (obs_dim,)`` or ``(B, obs_dim)``.
 
-        ``pretraining`` is accepted for the backbone interface and ignored: SAC's policy sets
-        its own spread, in pre-training as after it."""
+        ``pretraining`` and ``labels_spent`` are accepted for the backbone interface and
+        ignored: SAC's policy sets its own spread in every phase of a run."""
         o = torch.as_tensor(obs, dtype=torch.float32, device=self.device)
         action, _, mean = self.nets.actor(o, self.generator)
         return (mean if deterministic else action).cpu().numpy().astype(np.float32)

@@ -70,6 +70,12 @@ class TD3Config:
     actions change: STAR's Gaussian policy view keeps ``exploration_noise``. With 0.1 the
     pre-trained TD3 actor can leave dm_control's cheetah nearly still, so the first feedback
     rounds compare segments that barely differ (see ``benchmarks/README.md``)."""
+    final_noise: float | None = None
+    """Per-step std of the exploration noise once the label budget is spent (learned-reward
+    agents: from the step after the last feedback round on, when the reward stops changing);
+    None: ``exploration_noise``. Like ``pretrain_noise`` it rescales the same random draws, so a
+    run is step for step the one without it until then, and STAR's Gaussian policy view keeps
+    ``exploration_noise``."""
     noise_exponent: float = 0.0
     """Spectral exponent of the exploration noise: 0 white (i.i.d. Gaussian, TD3's original and
     the default), 1 pink, 2 red. Colored noise keeps the per-step ``N(0, std^2)`` marginal but
@@ -104,6 +110,11 @@ class TD3Config:
             raise ConfigError(
                 f"TD3Config.pretrain_noise={self.pretrain_noise}: expected > 0, or None to "
                 "pre-train with exploration_noise."
+            )
+        if self.final_noise is not None and self.final_noise <= 0.0:
+            raise ConfigError(
+                f"TD3Config.final_noise={self.final_noise}: expected > 0, or None to keep "
+                "exploration_noise once the labels are spent."
             )
         if self.exploration_noise <= 0.0:
             raise ConfigError(
@@ -241,19 +252,26 @@ class TD3:
 
     @torch.no_grad()
     def act(
-        self, obs: np.ndarray, deterministic: bool = False, pretraining: bool = False
+        self,
+        obs: np.ndarray,
+        deterministic: bool = False,
+        pretraining: bool = False,
+        labels_spent: bool = False,
     ) -> np.ndarray:
         """Action in ``[-1, 1]^act_dim`` for ``obs (obs_dim,)`` or ``(B, obs_dim)``.
 
         A single observation takes the next step of the (colored) noise stream; a batch, which
         has no single time line, gets i.i.d. Gaussian noise of the same std per row. With
-        ``pretraining`` the noise is scaled to ``pretrain_noise`` (same random draws)."""
+        ``pretraining`` the noise is scaled to ``pretrain_noise``, with ``labels_spent`` to
+        ``final_noise`` (same random draws)."""
         o = torch.as_tensor(obs, dtype=torch.float32, device=self.device)
         a = self.nets.actor(o).cpu().numpy()
         if not deterministic:
             scale = 1.0
             if pretraining and self.cfg.pretrain_noise is not None:
                 scale = self.cfg.pretrain_noise / self.cfg.exploration_noise
+            elif labels_spent and self.cfg.final_noise is not None:
+                scale = self.cfg.final_noise / self.cfg.exploration_noise
             if a.ndim == 1:
                 a = a + scale * self.noise.sample()
             else:

@@ -134,6 +134,10 @@ class TrainSpec:
     (default: the exploration noise); STAR's policy view keeps ``exploration_noise``. Refused
     for a run without pre-training (true-reward agents, ``--pretrain-steps 0``, budgets under
     about 500 steps), where it would change nothing."""
+    final_noise: float | None = None
+    """TD3 backbones: std of the exploration noise once the label budget is spent, from the
+    step after the last feedback round on (default: the exploration noise). Refused for a
+    true-reward agent, which has no labels to spend."""
     noise_exponent: float | None = None
     """TD3 backbones: spectral exponent of the exploration noise (0 white, the default; 1 pink)."""
     gamma: float | None = None
@@ -249,11 +253,12 @@ def _agent_config(cls: type, spec: TrainSpec, overrides: dict[str, Any]) -> Any:
 
 
 def _with_noise(cfg: Any, spec: TrainSpec) -> Any:
-    """Apply ``--exploration-noise`` / ``--pretrain-noise`` / ``--noise-exponent``; they exist for
-    TD3 backbones only."""
+    """Apply ``--exploration-noise`` / ``--pretrain-noise`` / ``--final-noise`` /
+    ``--noise-exponent``; they exist for TD3 backbones only."""
     pairs = (
         ("exploration_noise", spec.exploration_noise),
         ("pretrain_noise", spec.pretrain_noise),
+        ("final_noise", spec.final_noise),
         ("noise_exponent", spec.noise_exponent),
     )
     noise = {k: v for k, v in pairs if v is not None}
@@ -271,6 +276,12 @@ def _with_noise(cfg: Any, spec: TrainSpec) -> Any:
             f"--pretrain-noise={spec.pretrain_noise}: this run has no state-entropy pre-training "
             f"(--algo {spec.algo}, pretrain_steps={cfg.pretrain_steps}), so the flag would "
             "change nothing. Drop it, or pick a learned-reward algorithm with --pretrain-steps > 0."
+        )
+    if spec.final_noise is not None and not cfg.learned_reward:
+        raise ConfigError(
+            f"--final-noise={spec.final_noise}: --algo {spec.algo} trains on the true reward and "
+            "has no label budget to spend, so the flag would change nothing. Drop it, or pick a "
+            "learned-reward algorithm."
         )
     return replace(cfg, td3=replace(cfg.td3, **noise))
 

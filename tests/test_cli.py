@@ -172,12 +172,12 @@ def test_gamma_reaches_every_backbone_and_double_q_only_discrete_agents(tmp_path
 def test_exploration_noise_flags_reach_td3_and_are_refused_elsewhere(tmp_path, capsys):
     out = tmp_path / "pink"
     rc = main(["train", "--env", "Pendulum-v1", "--steps", "120", "--out", str(out), *TINY,
-               "--exploration-noise", "0.3", "--noise-exponent", "1",
+               "--exploration-noise", "0.3", "--noise-exponent", "1", "--final-noise", "0.05",
                "--pretrain-noise", "0.6", "--pretrain-steps", "20"])  # fmt: skip
     assert rc == 0
     td3 = json.loads((out / "config.json").read_text())["agent_config"]["td3"]
     assert td3["exploration_noise"] == 0.3 and td3["noise_exponent"] == 1.0
-    assert td3["pretrain_noise"] == 0.6
+    assert td3["pretrain_noise"] == 0.6 and td3["final_noise"] == 0.05
     capsys.readouterr()
     rc = main(["train", "--env", "Pendulum-v1", "--algo", "star-sac", "--steps", "120",
                "--out", str(tmp_path / "sac"), *TINY, "--noise-exponent", "1"])  # fmt: skip
@@ -189,6 +189,12 @@ def test_exploration_noise_flags_reach_td3_and_are_refused_elsewhere(tmp_path, c
                "--out", str(tmp_path / "td3"), *TINY, "--pretrain-noise", "0.3"])  # fmt: skip
     assert rc == 2
     assert "--pretrain-noise=0.3: this run has no state-entropy pre-training" in (
+        capsys.readouterr().err
+    )
+    rc = main(["train", "--env", "Pendulum-v1", "--algo", "td3-true", "--steps", "120",
+               "--out", str(tmp_path / "td3f"), *TINY, "--final-noise", "0.05"])  # fmt: skip
+    assert rc == 2
+    assert "--final-noise=0.05: --algo td3-true trains on the true reward" in (
         capsys.readouterr().err
     )
 

@@ -120,6 +120,30 @@ def test_pretrain_noise_rescales_the_same_draws_while_pretraining_only():
         TD3Config(pretrain_noise=0.0)
 
 
+def test_final_noise_rescales_the_same_draws_once_the_labels_are_spent():
+    cfg = TD3Config(hidden_sizes=(8,), exploration_noise=0.2, pretrain_noise=0.1, final_noise=0.05)
+    o = np.zeros(2, np.float32)
+    a, b = TD3(2, 1, cfg, seed=0), TD3(2, 1, cfg, seed=0)
+    mean = a.act(o, deterministic=True)
+    late = np.stack([a.act(o, labels_spent=True) - mean for _ in range(4000)])[:, 0]
+    before = np.stack([b.act(o) - mean for _ in range(4000)])[:, 0]
+    assert late.std() == pytest.approx(0.05, rel=0.1) and before.std() == pytest.approx(
+        0.2, rel=0.1
+    )
+    inside = np.abs(before) < 0.9  # clipping aside, the same draws at a quarter of the scale
+    np.testing.assert_allclose(late[inside], 0.25 * before[inside], rtol=1e-4, atol=1e-6)
+    assert a.policy_std == 0.2  # STAR's Gaussian view keeps exploration_noise
+    assert a.act(o, deterministic=True, labels_spent=True) == pytest.approx(mean)
+    # unset, the flag changes nothing
+    plain = [TD3(2, 1, TD3Config(hidden_sizes=(8,)), seed=0) for _ in "ab"]
+    np.testing.assert_array_equal(
+        np.stack([plain[0].act(o, labels_spent=True) for _ in range(50)]),
+        np.stack([plain[1].act(o) for _ in range(50)]),
+    )
+    with pytest.raises(ConfigError, match="final_noise=-0.1: expected > 0"):
+        TD3Config(final_noise=-0.1)
+
+
 def test_td3_noise_stream_survives_a_checkpoint():
     cfg = TD3Config(hidden_sizes=(8,), noise_exponent=1.0)
     o = np.zeros(3, np.float32)

@@ -69,6 +69,32 @@ def test_pretrain_noise_applies_from_the_seed_steps_to_the_first_feedback():
     assert all(p == (t < 100) for t, p in flags)  # learn_start = 50 + 50
 
 
+def test_final_noise_starts_after_the_last_feedback_round_and_changes_nothing_before():
+    def run(final_noise):
+        cfg = _cfg(STAR)
+        cfg = replace(cfg, td3=replace(cfg.td3, final_noise=final_noise))
+        agent = STAR(_env(max_feedback=20), cfg, seed=0)
+        spent = []
+        act = agent.backbone.act
+        agent.backbone.act = lambda o, labels_spent=False, **kw: (
+            spent.append((agent.num_steps, labels_spent)),
+            act(o, labels_spent=labels_spent, **kw),
+        )[1]
+        agent.learn(320)
+        return agent, spent
+
+    late, spent = run(0.01)
+    assert late.pref_env.num_queries == 20  # two rounds of 10, at steps 100 and 200
+    assert spent[0] == (50, False) and len(spent) == 270
+    assert all(s == (t >= 200) for t, s in spent)
+    assert late.labels_spent
+    plain, _ = run(None)
+    n = late.replay.size
+    # the same run until the last round (which comes before step 200's action), then apart
+    np.testing.assert_array_equal(late.replay.act[:200], plain.replay.act[:200])
+    assert not np.array_equal(late.replay.act[200:n], plain.replay.act[200:n])
+
+
 def test_n_step_targets_reach_the_critics_and_not_q_xi_or_pretraining():
     agent = STAR(_env(), _cfg(STAR), seed=0)
     assert agent.backbone.cfg.n_step == 3  # TD3's default

@@ -75,7 +75,9 @@ class TD3Config:
     agents: from the step after the last feedback round on, when the reward stops changing);
     None: ``exploration_noise``. Like ``pretrain_noise`` it rescales the same random draws, so a
     run is step for step the one without it until then, and STAR's Gaussian policy view keeps
-    ``exploration_noise``."""
+    ``exploration_noise``. On dm_control cheetah-run, 0.1 after the noise-0.2 option's 0.2 was
+    no better than 0.2 on the six seeds whose runs matched step for step until the labels ran
+    out (``benchmarks/README.md``, "Exploration noise back to 0.1 once the labels are spent")."""
     noise_exponent: float = 0.0
     """Spectral exponent of the exploration noise: 0 white (i.i.d. Gaussian, TD3's original and
     the default), 1 pink, 2 red. Colored noise keeps the per-step ``N(0, std^2)`` marginal but

@@ -54,16 +54,24 @@ def test_schedule_feedback_rounds_and_relabel():
     assert agent.conservative is not None
 
 
+def _record_act_flag(agent, flag):
+    """Wrap the backbone's ``act`` to record ``(step, kwargs[flag])`` at every call."""
+    seen = []
+    act = agent.backbone.act
+
+    def recording(o, **kw):
+        seen.append((agent.num_steps, kw.get(flag, False)))
+        return act(o, **kw)
+
+    agent.backbone.act = recording
+    return seen
+
+
 def test_pretrain_noise_applies_from_the_seed_steps_to_the_first_feedback():
     cfg = _cfg(STAR)
     cfg = replace(cfg, td3=replace(cfg.td3, pretrain_noise=0.5))
     agent = STAR(_env(), cfg, seed=0)
-    flags = []
-    act = agent.backbone.act
-    agent.backbone.act = lambda o, pretraining=False, **kw: (
-        flags.append((agent.num_steps, pretraining)),
-        act(o, pretraining=pretraining, **kw),
-    )[1]
+    flags = _record_act_flag(agent, "pretraining")
     agent.learn(160)
     assert flags[0] == (50, True) and len(flags) == 110  # the 50 seed steps act uniformly
     assert all(p == (t < 100) for t, p in flags)  # learn_start = 50 + 50
@@ -74,12 +82,7 @@ def test_final_noise_starts_after_the_last_feedback_round_and_changes_nothing_be
         cfg = _cfg(STAR)
         cfg = replace(cfg, td3=replace(cfg.td3, final_noise=final_noise))
         agent = STAR(_env(max_feedback=20), cfg, seed=0)
-        spent = []
-        act = agent.backbone.act
-        agent.backbone.act = lambda o, labels_spent=False, **kw: (
-            spent.append((agent.num_steps, labels_spent)),
-            act(o, labels_spent=labels_spent, **kw),
-        )[1]
+        spent = _record_act_flag(agent, "labels_spent")
         agent.learn(320)
         return agent, spent
 

@@ -72,7 +72,7 @@ class TD3Config:
     rounds compare segments that barely differ (see ``benchmarks/README.md``)."""
     final_noise: float | None = None
     """Per-step std of the exploration noise once the label budget is spent (learned-reward
-    agents: from the step after the last feedback round on, when the reward stops changing);
+    agents: from the last feedback round on, when the reward stops changing);
     None: ``exploration_noise``. Like ``pretrain_noise`` it rescales the same random draws, so a
     run is step for step the one without it until then, and STAR's Gaussian policy view keeps
     ``exploration_noise``. On dm_control cheetah-run, 0.1 after the noise-0.2 option's 0.2 was

@@ -136,8 +136,8 @@ class TrainSpec:
     about 500 steps), where it would change nothing."""
     final_noise: float | None = None
     """TD3 backbones: std of the exploration noise once the label budget is spent, from the
-    step after the last feedback round on (default: the exploration noise). Refused for a
-    true-reward agent, which has no labels to spend."""
+    last feedback round on (default: the exploration noise). Refused for a true-reward agent,
+    which has no labels to spend."""
     noise_exponent: float | None = None
     """TD3 backbones: spectral exponent of the exploration noise (0 white, the default; 1 pink)."""
     gamma: float | None = None

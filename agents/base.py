@@ -355,10 +355,9 @@ class OffPolicyAgent:
     def labels_spent(self) -> bool:
         """True once a learned-reward agent's env has asked its whole label budget: the reward
         model no longer changes, and a TD3 backbone explores with ``final_noise``."""
-        pref = self.pref_env
+        pref = self.pref_env  # never None for a learned-reward agent (checked at construction)
         return (
             self.cfg.learned_reward
-            and pref is not None
             and self.reward_learning_started
             and pref.num_queries >= pref.max_feedback
         )

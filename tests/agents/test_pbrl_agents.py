@@ -77,7 +77,7 @@ def test_pretrain_noise_applies_from_the_seed_steps_to_the_first_feedback():
     assert all(p == (t < 100) for t, p in flags)  # learn_start = 50 + 50
 
 
-def test_final_noise_starts_after_the_last_feedback_round_and_changes_nothing_before():
+def test_final_noise_starts_at_the_last_feedback_round_and_changes_nothing_before():
     def run(final_noise):
         cfg = _cfg(STAR)
         cfg = replace(cfg, td3=replace(cfg.td3, final_noise=final_noise))

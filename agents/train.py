@@ -159,6 +159,10 @@ class TrainSpec:
     """Episodes of the final evaluation (true reward)."""
     eval_every: int | None = None
     """Steps between intermediate 1-episode evaluations and checkpoints; None: ``steps // 10``."""
+    snapshot_every: int | None = None
+    """Save the policy's weights (actor and target actor) every this many steps to
+    ``DIR/snapshots/actor_STEP.pt``, for post-hoc looks at how the policy moves (e.g.
+    ``benchmarks/bench_policy_average.py``); training is step for step the same. None: none."""
     device: str = "cpu"
     """Torch device."""
     threads: int = 1
@@ -170,6 +174,10 @@ class TrainSpec:
 
     def __post_init__(self) -> None:
         self.make_kwargs()
+        if self.snapshot_every is not None and self.snapshot_every < 1:
+            raise ConfigError(
+                f"TrainSpec: expected snapshot_every >= 1 or None; got {self.snapshot_every}."
+            )
         if self.steps < 1 or self.feedback < 0 or self.eval_episodes < 1:
             raise ConfigError(
                 f"TrainSpec: expected steps >= 1, feedback >= 0, eval_episodes >= 1; got "
@@ -390,6 +398,15 @@ def _save_checkpoint(agent: Any, out: str, log: _RunLogger) -> None:
         json.dump({"num_steps": int(agent.num_steps), "metrics_bytes": log.file.tell()}, f)
 
 
+def _save_snapshot(agent: Any, out: str) -> None:
+    nets = agent.backbone.nets
+    os.makedirs(os.path.join(out, "snapshots"), exist_ok=True)
+    path = os.path.join(out, "snapshots", f"actor_{agent.num_steps:07d}.pt")
+    torch.save({"step": agent.num_steps, "actor": nets.actor.state_dict(),
+                "actor_target": getattr(nets, "actor_target", nets.actor).state_dict()},
+               path)  # fmt: skip
+
+
 def _drop_rows_after_checkpoint(out: str, num_steps: int) -> None:
     """Cut ``metrics.jsonl`` back to its length when the checkpoint of step ``num_steps`` was
     saved: a run killed later had logged rows past it, which the resumed run logs again."""
@@ -493,6 +510,10 @@ def train(spec: TrainSpec, resume: str | None = None) -> dict[str, float]:
         agent = cls(env, _agent_config(cls, spec, overrides), seed=spec.seed,
                     device=spec.device, env_spec=env_spec)  # fmt: skip
         recording_id, rrd = None, "train.rrd"
+    if spec.snapshot_every is not None and not hasattr(getattr(agent, "backbone", None), "nets"):
+        raise ConfigError(
+            f"--snapshot-every saves an actor's weights; {name} ({type(agent).__name__}) has none."
+        )
     rerun = None
     if spec.rerun:
         from pbrl_gym.viz import RerunLogger
@@ -516,11 +537,16 @@ def train(spec: TrainSpec, resume: str | None = None) -> dict[str, float]:
         _drop_rows_after_checkpoint(spec.out, agent.num_steps)
     log = _RunLogger(spec.out, rerun, bar)
     every = spec.eval_every or max(spec.steps // 10, 1)
+    snap = spec.snapshot_every
     try:
         while agent.num_steps < spec.steps:
             target = min(spec.steps, (agent.num_steps // every + 1) * every)
+            if snap is not None:
+                target = min(target, (agent.num_steps // snap + 1) * snap)
             agent.learn(target, logger=log, progress=bar)
-            if agent.num_steps < spec.steps:
+            if snap is not None and agent.num_steps % snap == 0:
+                _save_snapshot(agent, spec.out)
+            if agent.num_steps < spec.steps and agent.num_steps % every == 0:
                 _evaluate(agent, eval_env, 1, agent.num_steps, log)
                 _save_checkpoint(agent, spec.out, log)
     except KeyboardInterrupt:

@@ -40,7 +40,7 @@ from agents.common.envs import make_base_env
 from benchmarks.paired import paired_summary
 from pbrl_gym.evaluation import collect_rollouts
 
-__all__ = ["evaluate_run", "main", "upside_down_share"]
+__all__ = ["evaluate_run", "main", "policy_returns", "upside_down_share"]
 
 PITCH_INDEX = 1
 """Root pitch (``rooty``) in dm_control cheetah's flattened observation: ``position`` comes
@@ -55,7 +55,9 @@ def upside_down_share(obs: np.ndarray, episode: np.ndarray) -> np.ndarray:
     return np.bincount(episode, down) / np.bincount(episode)
 
 
-def _returns(agent, env, episodes: int, seed: int):
+def policy_returns(agent, env, episodes: int, seed: int):
+    """True returns ``(episodes,)`` of ``agent``'s deterministic policy from reset seeds ``seed``
+    on, and the rollouts themselves."""
     r = collect_rollouts(env, episodes, seed, policy=partial(agent.predict, deterministic=True))
     return np.bincount(r.episode, r.true_rewards, minlength=episodes), r
 
@@ -69,8 +71,8 @@ def evaluate_run(run: Path, episodes: int, seed: int, fall_share: float) -> dict
     env = make_base_env(env_id)
     # the run's own final evaluation: 5 episodes (TrainSpec.eval_episodes) from 10_000 + steps
     n_own = int(spec.get("eval_episodes", 5))
-    again, _ = _returns(agent, env, n_own, 10_000 + int(own["steps"]))
-    new, rollouts = _returns(agent, env, episodes, seed)
+    again, _ = policy_returns(agent, env, n_own, 10_000 + int(own["steps"]))
+    new, rollouts = policy_returns(agent, env, episodes, seed)
     env.close()
     out = {
         "env": env_id,

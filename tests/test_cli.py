@@ -121,6 +121,35 @@ def test_train_sac_true_and_errors(tmp_path, capsys):
     assert main(["train", "--resume", str(tmp_path / "missing"), "--no-progress"]) == 2
 
 
+def test_snapshot_every_saves_the_actor_and_changes_no_step(tmp_path, capsys):
+    def metrics(run):
+        rows = [json.loads(line) for line in (run / "metrics.jsonl").read_text().splitlines()]
+        return [{k: v for k, v in r.items() if k != "time"} for r in rows]
+
+    args = ["train", "--env", "Pendulum-v1", "--steps", "300", "--no-rerun", *TINY]
+    plain, snap = tmp_path / "plain", tmp_path / "snap"
+    assert main([*args, "--out", str(plain)]) == 0
+    assert main([*args, "--out", str(snap), "--snapshot-every", "100"]) == 0
+    # chunking learn() at the snapshot steps leaves every logged figure as it was
+    assert metrics(snap) == metrics(plain)
+    assert (snap / "eval.json").read_text() == (plain / "eval.json").read_text()
+    files = sorted(p.name for p in (snap / "snapshots").iterdir())
+    assert files == ["actor_0000100.pt", "actor_0000200.pt", "actor_0000300.pt"]
+    last = torch.load(snap / "snapshots" / files[-1])
+    final = torch.load(snap / "checkpoint.pt", weights_only=False)["backbone"]
+    assert last["step"] == 300
+    for key in ("actor", "actor_target"):
+        for name, w in final[key].items():
+            assert torch.equal(last[key][name], w), (key, name)
+    first = torch.load(snap / "snapshots" / files[0])
+    assert not torch.equal(first["actor"]["net.0.weight"], last["actor"]["net.0.weight"])
+    disc = ["train", "--env", "CartPole-v1", "--steps", "50", "--snapshot-every", "10"]
+    assert main([*disc, "--out", str(tmp_path / "disc"), *TINY]) == 2
+    assert "--snapshot-every saves an actor's weights" in capsys.readouterr().err
+    assert main([*args, "--out", str(tmp_path / "bad"), "--snapshot-every", "0"]) == 2
+    assert "snapshot_every >= 1" in capsys.readouterr().err
+
+
 def test_train_dispatches_discrete_envs_to_discrete_agents(tmp_path):
     out = tmp_path / "disc"
     rc = main(["train", "--env", "CartPole-v1", "--steps", "150", "--out", str(out), *TINY])

@@ -7,7 +7,8 @@ with ``pbrl-gym train --snapshot-every N`` (the actor's weights saved every ``N`
 training is step for step the run without it) and evaluates, on the same new deterministic
 episodes, the final actor, TD3's target actor (a Polyak average with ``tau``) and uniform
 averages of the snapshots of the last ``W`` steps (stochastic weight averaging read
-post hoc), for each ``W`` of ``--windows``.
+post hoc), for each ``W`` of ``--windows``, and, with ``--singles``, the snapshots of the listed
+steps each on its own (how much the policy's quality moves between neighbouring snapshots).
 
 Per run and policy it prints the mean true return over ``--episodes`` episodes and the share
 of them in which the cheetah falls (``bench_final_eval.upside_down_share``); then, over runs,
@@ -42,7 +43,9 @@ def average_snapshots(files: list[Path]) -> dict[str, torch.Tensor]:
     return {k: torch.stack([s[k].float() for s in states]).mean(0) for k in states[0]}
 
 
-def _policies(run: Path, windows: list[int]) -> dict[str, dict[str, torch.Tensor]]:
+def _policies(
+    run: Path, windows: list[int], singles: list[int]
+) -> dict[str, dict[str, torch.Tensor]]:
     ckpt = torch.load(run / "checkpoint.pt", weights_only=False)
     steps = int(ckpt["num_steps"])
     found = sorted((run / "snapshots").glob("actor_*.pt"))
@@ -56,6 +59,12 @@ def _policies(run: Path, windows: list[int]) -> dict[str, dict[str, torch.Tensor
     for w in windows:
         files = [f for s, f in sorted(by_step.items()) if steps - w < s <= steps]
         out[f"avg{w}"] = average_snapshots(files)
+    for step in singles:
+        if step not in by_step:
+            raise SystemExit(
+                f"{run}: --singles asks for step {step}; no snapshots/actor_{step:07d}.pt"
+            )
+        out[f"step{step}"] = torch.load(by_step[step])["actor"]
     return out
 
 
@@ -64,12 +73,14 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("runs", nargs="+", help="run folders with checkpoint.pt and snapshots/")
     p.add_argument("--windows", default="10000,20000,45000",
                    help="comma-separated averaging windows in steps")  # fmt: skip
+    p.add_argument("--singles", default="", help="comma-separated snapshot steps, each alone")
     p.add_argument("--episodes", type=int, default=50)
     p.add_argument("--seed", type=int, default=200_000, help="first reset seed of the episodes")
     p.add_argument("--fall-share", type=float, default=0.25)
     p.add_argument("--out", default=None, help="JSON file for all figures")
     args = p.parse_args(argv)
-    windows = [int(w) for w in args.windows.split(",")]
+    windows = [int(w) for w in args.windows.split(",") if w]
+    singles = [int(w) for w in args.singles.split(",") if w]
     if any(w < 1 for w in windows):
         p.error(f"--windows expects positive step counts; got {args.windows!r}")
     missing = [r for r in args.runs if not (Path(r) / "snapshots").is_dir()]
@@ -81,7 +92,7 @@ def main(argv: list[str] | None = None) -> None:
         agent = agents.load(str(run / "checkpoint.pt"))
         env = make_base_env(json.loads((run / "config.json").read_text())["spec"]["env"])
         results[run.name] = {}
-        for name, state in _policies(run, windows).items():
+        for name, state in _policies(run, windows, singles).items():
             agent.backbone.nets.actor.load_state_dict(state)
             ret, rollouts = policy_returns(agent, env, args.episodes, args.seed)
             fell = upside_down_share(rollouts.obs, rollouts.episode) > args.fall_share

@@ -24,12 +24,16 @@ def test_windows_average_the_last_snapshots_and_the_shortest_is_the_final_actor(
                      "--segment-length", "10", "--feedback", "20", "--reward-updates", "5",
                      "--no-progress", "--no-rerun", "--snapshot-every", "100"]) == 0  # fmt: skip
     out = tmp_path / "avg.json"
-    main([str(run), "--windows", "100,300", "--episodes", "2", "--out", str(out)])
+    main([str(run), "--windows", "100,300", "--singles", "100,300", "--episodes", "2",
+          "--out", str(out)])  # fmt: skip
     res = json.loads(out.read_text())["runs"]["star-s0"]
-    assert set(res) == {"final", "target", "avg100", "avg300"}
+    assert set(res) == {"final", "target", "avg100", "avg300", "step100", "step300"}
+    assert res["step300"]["returns"] == pytest.approx(res["final"]["returns"], rel=1e-12)
     # a window of one snapshot interval holds the final step's snapshot alone
     assert res["avg100"]["returns"] == pytest.approx(res["final"]["returns"], rel=1e-12)
     assert res["avg300"]["returns"] != res["final"]["returns"]
     assert "avg300" in capsys.readouterr().out
     with pytest.raises(SystemExit):
         main([str(tmp_path), "--episodes", "2"])
+    with pytest.raises(SystemExit, match="step 150"):
+        main([str(run), "--singles", "150", "--episodes", "2"])

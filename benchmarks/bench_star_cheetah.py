@@ -54,9 +54,9 @@ def _dir(algo: str, seed: int) -> str:
     return f"{algo.replace(':', '-')}-s{seed}"
 
 
-def _table(results: dict, ref: str | None) -> str:
+def _table(results: dict, ref: str | None, late_share: float = 0.1) -> str:
     lines = ["| method | seeds | final true return (mean +- std) | normalised (/ sac-true) | "
-             "training episodes, last 10% of steps (mean +- std) | "
+             f"training episodes, last {late_share:.0%} of steps (mean +- std) | "
              "Q overestimation vs learned-reward return | s / 1k steps |",
              "|---|---|---|---|---|---|---|"]  # fmt: skip
     ref_mean = np.mean(results[ref]["returns"]) if ref in results else None
@@ -120,11 +120,11 @@ def _parse_pairs(entries: list[str], algos: list[str]) -> list[tuple[str, str]]:
     return pairs
 
 
-def _late_training_return(rows: list[dict], steps: float) -> float | None:
-    """Mean true return of the training episodes that ended in the last 10% of ``steps``
+def _late_training_return(rows: list[dict], steps: float, share: float = 0.1) -> float | None:
+    """Mean true return of the training episodes that ended in the last ``share`` of ``steps``
     (exploration on; less noisy than the final evaluation of one policy)."""
     late = [x["return_true"] for x in rows
-            if x.get("event") == "episode" and x["step"] > 0.9 * steps]  # fmt: skip
+            if x.get("event") == "episode" and x["step"] > (1 - share) * steps]  # fmt: skip
     return float(np.mean(late)) if late else None
 
 
@@ -171,10 +171,18 @@ def main(argv: list[str] | None = None) -> int:
                    help="another result folder (DIR, or ALGO=DIR for one algorithm's runs) to "
                         "read runs from that --out lacks; repeatable, nothing found there is "
                         "rerun")  # fmt: skip
+    p.add_argument(
+        "--late-share",
+        type=float,
+        default=0.1,
+        help="late training episodes: those of this last share of the steps",
+    )
     p.add_argument("--pair", action="append", default=[], metavar="A,B",
                    help="paired comparison A - B over the seeds both ran, with the exact "
                         "one-sided sign-flip p that A leads; repeatable")  # fmt: skip
     args = p.parse_args(argv)
+    if not 0 < args.late_share <= 1:
+        p.error(f"--late-share expects a share in (0, 1]; got {args.late_share}")
     algos, seeds = args.algos.split(","), [int(s) for s in args.seeds.split(",")]
     pairs = _parse_pairs(args.pair, algos)
     extra = args.extra.split() if args.extra else []
@@ -227,7 +235,7 @@ def main(argv: list[str] | None = None) -> int:
             )
             r["runs"].append(d)
             r["seeds"].append(s)
-            r["train_late"].append(_late_training_return(rows, ev["steps"]))
+            r["train_late"].append(_late_training_return(rows, ev["steps"], args.late_share))
             r["q_curve"].append({
                 str(x["step"]): (x["q/estimate"], x["q/learned_discounted"]) for x in rows
                 if x.get("event") == "eval" and "q/learned_discounted" in x
@@ -235,7 +243,7 @@ def main(argv: list[str] | None = None) -> int:
             r["returns"].append(ev["eval/return_true"])
             r["overestimation"].append(ev.get("q/overestimation_pct"))
             r["sec_per_1k"].append(1000 * rows[-1]["time"] / max(ev["steps"], 1))
-    table = _table(results, "sac-true")
+    table = _table(results, "sac-true", args.late_share)
     curve = _q_curve_table({a: r for a, r in results.items() if a != "sac-true"})
     if curve:
         table += ("\n\nQ overestimation over training (Figure 5b; means over the seeds above "

@@ -40,3 +40,22 @@ def test_report_pairs_by_seed_with_the_exact_sign_flip_p(tmp_path, capsys):
 def test_pair_must_name_two_of_the_algos(tmp_path):
     with pytest.raises(SystemExit, match="--pair expects A,B"):
         main(["--report-only", "--algos", "x,y", "--out", str(tmp_path), "--pair", "x,z"])
+
+
+def test_late_share_widens_the_late_training_window(tmp_path, capsys):
+    # episodes end at steps 500 (return -1) and 950 (return 6): the last 10% holds only the
+    # second, the last 60% both
+    _fake_run(tmp_path, "x-s0", 1.0, 6.0)
+    assert main(["--report-only", "--algos", "x", "--seeds", "0", "--out", str(tmp_path)]) == 0
+    assert "last 10% of steps" in capsys.readouterr().out
+    assert json.loads((tmp_path / "summary.json").read_text())["results"]["x"]["train_late"] == [
+        6.0
+    ]
+    args = ["--report-only", "--algos", "x", "--seeds", "0", "--out", str(tmp_path)]
+    assert main([*args, "--late-share", "0.6"]) == 0
+    assert "last 60% of steps" in capsys.readouterr().out
+    assert json.loads((tmp_path / "summary.json").read_text())["results"]["x"]["train_late"] == [
+        2.5
+    ]
+    with pytest.raises(SystemExit):
+        main([*args, "--late-share", "0"])

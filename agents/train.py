@@ -160,9 +160,10 @@ class TrainSpec:
     eval_every: int | None = None
     """Steps between intermediate 1-episode evaluations and checkpoints; None: ``steps // 10``."""
     snapshot_every: int | None = None
-    """Save the policy's weights (actor and target actor) every this many steps to
-    ``DIR/snapshots/actor_STEP.pt``, for post-hoc looks at how the policy moves (e.g.
-    ``benchmarks/bench_policy_average.py``); training is step for step the same. None: none."""
+    """Save the actor's weights every this many steps to ``DIR/snapshots/actor_STEP.pt``, with
+    TD3's target actor (SAC's file repeats the actor), for post-hoc looks at how the policy
+    moves (e.g. ``benchmarks/bench_policy_average.py``); training is step for step the same.
+    None: none."""
     device: str = "cpu"
     """Torch device."""
     threads: int = 1

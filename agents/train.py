@@ -161,9 +161,8 @@ class TrainSpec:
     """Steps between intermediate 1-episode evaluations and checkpoints; None: ``steps // 10``."""
     snapshot_every: int | None = None
     """Save the actor's weights every this many steps to ``DIR/snapshots/actor_STEP.pt``, with
-    TD3's target actor (SAC's file repeats the actor), for post-hoc looks at how the policy
-    moves (e.g. ``benchmarks/bench_policy_average.py``); training is step for step the same.
-    None: none."""
+    TD3's target actor (SAC has none), for post-hoc looks at how the policy moves (e.g.
+    ``benchmarks/bench_policy_average.py``); training is step for step the same. None: none."""
     device: str = "cpu"
     """Torch device."""
     threads: int = 1
@@ -401,11 +400,11 @@ def _save_checkpoint(agent: Any, out: str, log: _RunLogger) -> None:
 
 def _save_snapshot(agent: Any, out: str) -> None:
     nets = agent.backbone.nets
+    snapshot = {"step": agent.num_steps, "actor": nets.actor.state_dict()}
+    if hasattr(nets, "actor_target"):
+        snapshot["actor_target"] = nets.actor_target.state_dict()
     os.makedirs(os.path.join(out, "snapshots"), exist_ok=True)
-    path = os.path.join(out, "snapshots", f"actor_{agent.num_steps:07d}.pt")
-    torch.save({"step": agent.num_steps, "actor": nets.actor.state_dict(),
-                "actor_target": getattr(nets, "actor_target", nets.actor).state_dict()},
-               path)  # fmt: skip
+    torch.save(snapshot, os.path.join(out, "snapshots", f"actor_{agent.num_steps:07d}.pt"))
 
 
 def _drop_rows_after_checkpoint(out: str, num_steps: int) -> None:

@@ -23,6 +23,7 @@ Usage:
 from __future__ import annotations
 
 import argparse
+import copy
 import json
 from pathlib import Path
 
@@ -44,18 +45,20 @@ def average_snapshots(files: list[Path]) -> dict[str, torch.Tensor]:
 
 
 def _policies(
-    run: Path, windows: list[int], singles: list[int]
+    run: Path, agent, windows: list[int], singles: list[int]
 ) -> dict[str, dict[str, torch.Tensor]]:
-    ckpt = torch.load(run / "checkpoint.pt", weights_only=False)
-    steps = int(ckpt["num_steps"])
+    """The weights to score, by name, for ``agent`` loaded from ``run``'s final checkpoint."""
+    steps = agent.num_steps
     found = sorted((run / "snapshots").glob("actor_*.pt"))
     by_step = {int(f.stem.split("_")[1]): f for f in found}
     if steps not in by_step:
         raise SystemExit(f"{run}: expected snapshots/actor_{steps:07d}.pt (the final step); "
                          f"found {len(found)} snapshots")  # fmt: skip
-    out = {"final": ckpt["backbone"]["actor"]}
-    if "actor_target" in ckpt["backbone"]:
-        out["target"] = ckpt["backbone"]["actor_target"]
+    nets = agent.backbone.nets
+    # copies: the agent's actor is overwritten with each policy in turn
+    out = {"final": copy.deepcopy(nets.actor.state_dict())}
+    if hasattr(nets, "actor_target"):
+        out["target"] = copy.deepcopy(nets.actor_target.state_dict())
     for w in windows:
         files = [f for s, f in sorted(by_step.items()) if steps - w < s <= steps]
         out[f"avg{w}"] = average_snapshots(files)
@@ -92,7 +95,7 @@ def main(argv: list[str] | None = None) -> None:
         agent = agents.load(str(run / "checkpoint.pt"))
         env = make_base_env(json.loads((run / "config.json").read_text())["spec"]["env"])
         results[run.name] = {}
-        for name, state in _policies(run, windows, singles).items():
+        for name, state in _policies(run, agent, windows, singles).items():
             agent.backbone.nets.actor.load_state_dict(state)
             ret, rollouts = policy_returns(agent, env, args.episodes, args.seed)
             fell = upside_down_share(rollouts.obs, rollouts.episode) > args.fall_share
@@ -102,10 +105,10 @@ def main(argv: list[str] | None = None) -> None:
             print(f"{run.name:20s} {name:9s} {r['mean']:7.1f}  falls {r['falls']:.2f}", flush=True)
         env.close()
     names = list(next(iter(results.values())))
+    final = {i: results[run]["final"]["mean"] for i, run in enumerate(results)}
     summary = {}
     for name in names:
         by_run = {i: results[run][name]["mean"] for i, run in enumerate(results)}
-        final = {i: results[run]["final"]["mean"] for i, run in enumerate(results)}
         falls = np.mean([results[run][name]["falls"] for run in results])
         summary[name] = {"mean": float(np.mean(list(by_run.values()))), "falls": float(falls)}
         line = f"{name:9s} mean {summary[name]['mean']:7.1f}  falls {falls:.2f}"

@@ -94,6 +94,8 @@ def rerun_until(run: Path, work: Path, until: str = "feedback", poll: float = 2.
     config = json.loads((run / "config.json").read_text())
     spec = _spec_from_config(config, work)
     metrics = work / "metrics.jsonl"
+    if metrics.exists():  # an earlier rerun's events would be read before train() clears them
+        metrics.unlink()
     proc = mp.get_context("spawn").Process(target=_train, args=(spec,), daemon=True)
     proc.start()
     try:

@@ -35,8 +35,10 @@ def test_a_rerun_repeats_its_stored_run_and_a_changed_figure_is_found(tmp_path, 
     rows[k]["loss"] += 1e-9
     (changed / "metrics.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
 
-    out = tmp_path / "match.json"
-    main([str(run), str(changed), "--work", str(tmp_path / "work"), "--out", str(out)])
+    out, work = tmp_path / "match.json", tmp_path / "work"
+    (work / "star-s0").mkdir(parents=True)  # a stale rerun there must not be read
+    (work / "star-s0" / "metrics.jsonl").write_text('{"event": "feedback", "step": 0}\n')
+    main([str(run), str(changed), "--work", str(work), "--out", str(out)])
     res = json.loads(out.read_text())["runs"]
     assert res[str(run)] == {"compared": k + 1, "repeats": True}
     departs = res[str(changed)]["departs"]

@@ -45,7 +45,7 @@ from agents.presets import with_env_defaults
 from agents.star import SAC_VARIANT
 from pbrl_gym.errors import ConfigError
 
-__all__ = ["TrainSpec", "ALGOS", "schedule_for", "train"]
+__all__ = ["TrainSpec", "ALGOS", "saved_spec", "schedule_for", "train"]
 
 # algo name -> (registered continuous agent, overrides of its AgentConfig, env PMR margin or None
 # for no PreferenceEnv, registered discrete agent for Discrete action spaces).
@@ -436,6 +436,14 @@ def _clear_previous_run(out: str) -> None:
         print(f"{out}: replaced the earlier run's {', '.join(stale)} (use --resume to continue it)")
 
 
+def saved_spec(config: dict[str, Any]) -> TrainSpec:
+    """The :class:`TrainSpec` of a run, from the ``config.json`` it wrote (parsed)."""
+    spec = dict(config["spec"])
+    # Runs written before the option existed trained on raw reward inputs.
+    spec.setdefault("normalize_reward_inputs", False)
+    return TrainSpec(**spec)
+
+
 def train(spec: TrainSpec, resume: str | None = None) -> dict[str, float]:
     """Run (or, with ``resume=DIR``, continue) a training run; returns the final evaluation.
 
@@ -457,10 +465,8 @@ def train(spec: TrainSpec, resume: str | None = None) -> dict[str, float]:
             )
         with open(cfg_path, encoding="utf-8") as f:
             saved = json.load(f)
-        # Runs written before the option existed trained on raw reward inputs.
-        saved["spec"].setdefault("normalize_reward_inputs", False)
         spec = replace(
-            TrainSpec(**saved["spec"]), out=resume, progress=spec.progress,
+            saved_spec(saved), out=resume, progress=spec.progress,
             device=spec.device, threads=spec.threads,
             steps=max(spec.steps, saved["spec"]["steps"]) if spec.steps != TrainSpec.steps
             else saved["spec"]["steps"],

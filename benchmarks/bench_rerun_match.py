@@ -62,16 +62,12 @@ def compare_events(new: list[dict], stored: list[dict]) -> dict:
 
 
 def _spec_from_config(config: dict, out: Path):
-    from agents.train import TrainSpec
+    from agents.train import TrainSpec, saved_spec
 
-    spec = dict(config["spec"])
-    known = {f.name for f in fields(TrainSpec)}
-    unknown = sorted(set(spec) - known)
+    unknown = sorted(set(config["spec"]) - {f.name for f in fields(TrainSpec)})
     if unknown:
         raise SystemExit(f"config.json names options this version lacks: {unknown}")
-    # Runs written before the option existed trained on raw reward inputs (as --resume reads it).
-    spec.setdefault("normalize_reward_inputs", False)
-    return replace(TrainSpec(**spec), out=str(out), progress=False)
+    return replace(saved_spec(config), out=str(out), progress=False)
 
 
 def _train(spec) -> None:

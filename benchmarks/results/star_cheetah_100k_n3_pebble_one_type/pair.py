@@ -83,7 +83,9 @@ def _line(name: str, a: dict[int, float], b: dict[int, float]) -> dict:
 
 def main() -> None:
     s50, s5 = star_50(), star_5()
-    p50 = pebble_50(HERE / "final_eval_50_pebble.json")
+    p50: dict[int, float] = {}
+    for s in SEEDS:
+        p50 |= pebble_50(HERE / f"final_eval_50_pebble_s{s}.json")
     p5 = pebble_5(HERE)
     f50 = pebble_first_50()
     f5 = pebble_5(RESULTS / "star_cheetah_100k_n3_noise0.2_to42seeds")

@@ -1,7 +1,8 @@
 """Say whether a rerun repeats a stored run: ``eval.json`` equal, and ``metrics.jsonl`` equal
 line by line less the wall-clock ``time`` fields. Prints only where they first differ, no figures.
 
-    python compare.py STORED_RUN_DIR RERUN_DIR
+    PYTHONPATH=. python benchmarks/results/star_cheetah_100k_n3_pebble_one_type/compare.py \\
+        STORED_RUN_DIR RERUN_DIR
 """
 
 from __future__ import annotations
@@ -10,18 +11,19 @@ import json
 import sys
 from pathlib import Path
 
-
-def _rows(run: Path) -> list[dict]:
-    rows = [json.loads(line) for line in (run / "metrics.jsonl").read_text().splitlines() if line]
-    return [{k: v for k, v in r.items() if k != "time"} for r in rows]
+from benchmarks.bench_rerun_match import compare_events, load_events
 
 
 def compare(stored: Path, rerun: Path) -> str:
-    a, b = _rows(stored), _rows(rerun)
-    for i, (x, y) in enumerate(zip(a, b, strict=False)):
-        if x != y:
-            keys = sorted(k for k in x.keys() | y.keys() if x.get(k) != y.get(k))
-            return f"departs at metrics line {i + 1} (event {x.get('event')!r}, keys {keys})"
+    a, b = load_events(stored / "metrics.jsonl"), load_events(rerun / "metrics.jsonl")
+    n = min(len(a), len(b))
+    match = compare_events(b[:n], a[:n])
+    if not match["repeats"]:
+        where = match["departs"]
+        keys = sorted(where["figures"])
+        return (
+            f"departs at metrics line {where['index'] + 1} (event {where['event']!r}, keys {keys})"
+        )
     if len(a) != len(b):
         return f"metrics lengths differ: {len(a)} stored lines, {len(b)} rerun lines"
     same_eval = json.loads((stored / "eval.json").read_text()) == json.loads(

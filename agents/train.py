@@ -13,7 +13,8 @@ A run writes to its output folder:
   after its last checkpoint logged past it are not kept next to the resumed run's own;
 * ``train.rrd`` (``train-resume-N.rrd`` after resumes, same recording id): see
   :mod:`pbrl_gym.viz`;
-* ``eval.json``: the final evaluation on the true reward.
+* ``eval.json``: the final evaluation on the true reward, and the process's peak resident
+  memory (``peak_rss_mb``).
 
 Example:
     >>> import tempfile
@@ -30,6 +31,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
+import resource
 import sys
 import time
 from dataclasses import replace
@@ -312,6 +314,8 @@ def train(spec: TrainSpec, resume: str | None = None, overwrite: bool = False) -
         summary.update(labels=float(pref_env.num_feedback), queries=float(pref_env.num_queries))
     if web is not None:
         summary.update(close_web_teacher(web))
+    # peak resident memory of this process (of the last one when the run was resumed)
+    summary.update(peak_rss_mb=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0)
     _save_checkpoint(agent, out, log)
     with open(os.path.join(out, "eval.json"), "w", encoding="utf-8") as f:
         json.dump(summary, f, indent=2)

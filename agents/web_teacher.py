@@ -47,11 +47,12 @@ def web_teacher(spec: Any, env: gym.Env, bar: Any) -> Any:
 
 def close_web_teacher(teacher: Any) -> dict[str, float]:
     """Print the labelling summary, stop the page; returns its figures for ``eval.json``."""
+    from pbrl_gym.human.annotators import agreement_text
+
     progress = teacher.queue.progress()
     counts = ", ".join(f"{k}: {v}" for k, v in progress["by_annotator"].items()) or "none"
     agree = progress["agreement"]
-    print(f"labels by annotator: {counts}; agreement on {agree['pairs']} shared pairs: "
-          f"{agree['rate']:.2f}", file=sys.stderr)  # fmt: skip
+    print(f"labels by annotator: {counts}; {agreement_text(agree)}", file=sys.stderr)
     out = {"web/wait_s": teacher.wait_s, "web/render_s": teacher.render_s,
            "web/answers": float(sum(progress["by_annotator"].values()))}  # fmt: skip
     teacher.close()

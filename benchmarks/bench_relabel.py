@@ -5,7 +5,7 @@ and the torch model (the training reference, every torch thread) on the first
 ``--torch-share`` of the rows, scaled to the whole set. Prints the seconds and writes
 ``docs/results/speed_relabel.json``.
 
-Usage: python benchmarks/bench_relabel.py [--transitions 1000000] [--chunks 4096 8192 32768]
+Usage: python benchmarks/bench_relabel.py [--transitions 1000000] [--chunks 1024 4096 8192]
 """
 
 from __future__ import annotations
@@ -33,7 +33,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--env", default="HalfCheetah-v5")
     parser.add_argument("--transitions", type=int, default=1_000_000)
-    parser.add_argument("--chunks", type=int, nargs="+", default=[4096, 8192, 32768])
+    parser.add_argument("--chunks", type=int, nargs="+", default=[1024, 4096, 8192])
     parser.add_argument("--torch-share", type=float, default=0.1)
     parser.add_argument("--out", type=Path, default=OUT)
     args = parser.parse_args()

@@ -14,8 +14,9 @@ Three parts, each writing its figures into ``docs/results/speed_train_<part>.jso
   into env, reward model (per-step inference, training, relabelling), agent updates, acting,
   replay sampling and logging.
 - ``memory``: peak resident memory (``ru_maxrss``) of ``pbrl-gym train`` runs in fresh
-  processes: STAR on dm_control cheetah-run at two budgets (the 100k figure is extrapolated
-  linearly from them, and says so) and STAR on Sokoban (a graph replay memory).
+  processes: STAR on dm_control cheetah-run for 100k steps (or, with smaller
+  ``--memory-steps``, a linear extrapolation to 100k that says so) and STAR on Sokoban (a graph
+  replay memory).
 
 Usage: python benchmarks/bench_train_speed.py [--parts speed profile memory] [--steps 3000]
 """
@@ -167,21 +168,26 @@ def peak_rss_mb(algo: str, env: str, steps: int) -> float:
 
 def part_memory(args: argparse.Namespace) -> dict:
     cheetah = "dm_control/cheetah-run-v0"
-    small, large = args.memory_steps
     rows = {}
-    for steps in (small, large):
+    for steps in args.memory_steps:
         rows[f"star {cheetah} {steps} steps"] = peak_rss_mb("star", cheetah, steps)
         print(f"star {cheetah} {steps} steps: {rows[f'star {cheetah} {steps} steps']:.0f} MB")
-    a, b = rows[f"star {cheetah} {small} steps"], rows[f"star {cheetah} {large} steps"]
-    slope = (b - a) / (large - small)
-    extrapolated = b + slope * (100_000 - large)
-    sokoban = f"star {args.sokoban} {args.sokoban_steps} steps (graph)"
-    rows[sokoban] = peak_rss_mb("star", args.sokoban, args.sokoban_steps)
-    print(f"{sokoban}: {rows[sokoban]:.0f} MB")
-    print(f"star {cheetah} 100k steps, extrapolated linearly: {extrapolated:.0f} MB "
-          f"({1024 * slope:.2f} KB per step)")  # fmt: skip
-    return {"peak_rss_mb": rows, "cheetah_run_100k_extrapolated_mb": extrapolated,
-            "cheetah_run_kb_per_step": 1024 * slope}  # fmt: skip
+    fig: dict = {"peak_rss_mb": rows}
+    if max(args.memory_steps) < 100_000 and len(args.memory_steps) >= 2:
+        small, large = sorted(args.memory_steps)[-2:]
+        a, b = rows[f"star {cheetah} {small} steps"], rows[f"star {cheetah} {large} steps"]
+        slope = (b - a) / (large - small)
+        fig["cheetah_run_100k_extrapolated_mb"] = b + slope * (100_000 - large)
+        fig["cheetah_run_kb_per_step"] = 1024 * slope
+        print(
+            f"star {cheetah} 100k steps, extrapolated linearly: "
+            f"{fig['cheetah_run_100k_extrapolated_mb']:.0f} MB ({1024 * slope:.2f} KB per step)"
+        )
+    if args.sokoban_steps:
+        sokoban = f"star {args.sokoban} {args.sokoban_steps} steps (graph)"
+        rows[sokoban] = peak_rss_mb("star", args.sokoban, args.sokoban_steps)
+        print(f"{sokoban}: {rows[sokoban]:.0f} MB")
+    return fig
 
 
 def main() -> None:
@@ -191,9 +197,15 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=3000)
     parser.add_argument("--rounds", type=int, default=2)
     parser.add_argument("--profile-algo", default="star")
-    parser.add_argument("--memory-steps", type=int, nargs=2, default=[3000, 10000])
+    parser.add_argument(
+        "--memory-steps",
+        type=int,
+        nargs="+",
+        default=[100_000],
+        help="budgets of the cheetah-run STAR runs (below 100k: extrapolated)",
+    )
     parser.add_argument("--sokoban", default="pbrl/Sokoban-Push-5x5-1-v0")
-    parser.add_argument("--sokoban-steps", type=int, default=5000)
+    parser.add_argument("--sokoban-steps", type=int, default=5000, help="0: no Sokoban run")
     parser.add_argument("--out", type=Path, default=OUT, help="folder of the JSON summaries")
     args = parser.parse_args()
     for part in args.parts:

@@ -4,10 +4,12 @@ web teacher leaves behind.
 Three runs of ``pbrl-gym train`` with the same spec: the scripted teacher; ``--teacher web``
 asynchronous (``--label-timeout 0``: training never waits); ``--teacher web`` waiting for each
 round (``--label-timeout 600``). In both web runs a simulated person labels every pair through
-the page's HTTP API as soon as it is shown (a random choice), so the web runs do everything a
-real one does: record states, render and encode clips, serve them, store answers. Reported:
-wall time, the time training was blocked waiting for answers (which includes rendering the
-round, done while the person watches), wall time without it, and the render thread's time.
+the page's HTTP API as soon as it is shown (as the scripted teacher would), so the web runs do
+everything a real one does: record states, render and encode clips, serve them, store
+answers. The person runs in a process of its own, as a browser does, downloads both clips of
+each pair, and with no pair waiting asks again every 2 s, as the page does. Reported: wall
+time, the time training was blocked waiting for answers (which includes rendering the round,
+done while the person watches), wall time without it, and the render thread's time.
 
     python benchmarks/bench_web_teacher.py --steps 6000
 
@@ -19,12 +21,12 @@ from __future__ import annotations
 
 import argparse
 import json
+import multiprocessing
 import os
 import platform
-import random
+import sqlite3
 import sys
 import tempfile
-import threading
 import time
 import urllib.request
 import uuid
@@ -37,64 +39,72 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
 
 from agents.train import TrainSpec, train  # noqa: E402
+from pbrl_gym.human.export import decode_payload  # noqa: E402
 from pbrl_gym.human.teacher import CLIPS_DIR, QUEUE_FILE  # noqa: E402
 
+PAGE_POLL_S = 2.0
+"""How often the labelling page asks for a pair when none is waiting (``static/app.js``)."""
 
-def _person(folder: str, stop: threading.Event, seed: int) -> None:
-    """Label every pair shown on the page of the run in ``folder``, through HTTP."""
-    rng = random.Random(seed)
-    url = None
-    while not stop.is_set() and url is None:
-        url = _url_from_queue(folder)
-        time.sleep(0.1)
-    while not stop.is_set():
-        base, token = url
-        req = urllib.request.Request(f"{base}/api/next?annotator=bot", headers={"X-Token": token})
+
+def _person(urls: multiprocessing.Queue, poll_s: float) -> None:
+    """A person with the page open, in a process of its own as a browser is: fetch the next pair,
+    download both clips, answer at once; with no pair waiting, ask again after ``poll_s``
+    seconds, as the page does. The answers are the scripted teacher's (the segment with the
+    higher true return, read from the queue's stored pair), so that the reward model learns
+    from the same kind of labels in every run and only the web machinery differs."""
+    base, token, queue_path = urls.get()
+    db = sqlite3.connect(f"file:{queue_path}?mode=ro", uri=True, timeout=30)
+    headers = {"X-Token": token}
+    while True:
+        req = urllib.request.Request(f"{base}/api/next?annotator=bot", headers=headers)
         try:
             with urllib.request.urlopen(req, timeout=5) as r:
                 pair = json.loads(r.read())["pair"]
-        except OSError:
-            url = _url_from_queue(folder) or url
-            time.sleep(0.1)
-            continue
+        except OSError:  # the page is gone: the run ended
+            return
         if pair is None:
-            time.sleep(0.05)
+            time.sleep(poll_s)
             continue
+        for video in pair["videos"]:
+            url = video if video.startswith("http") else f"{base}{video}"
+            with urllib.request.urlopen(urllib.request.Request(url, headers=headers)) as r:
+                r.read()
+        stored = db.execute("SELECT payload FROM pairs WHERE key = ?", (pair["key"],)).fetchone()
+        arrays = decode_payload(stored[0])
+        left, right = arrays["true_rewards0"].sum(), arrays["true_rewards1"].sum()
+        choice = "left" if left > right else "right" if right > left else "equal"
         body = json.dumps({"pair": pair["key"], "annotator": "bot", "nonce": uuid.uuid4().hex,
-                           "choice": rng.choice(["left", "right", "equal"])}).encode()  # fmt: skip
+                           "choice": choice}).encode()  # fmt: skip
         req = urllib.request.Request(f"{base}/api/label", data=body, headers={
-            "X-Token": token, "Content-Type": "application/json"})  # fmt: skip
+            **headers, "Content-Type": "application/json"})  # fmt: skip
         urllib.request.urlopen(req, timeout=5).read()
 
 
-URLS: dict[str, tuple[str, str]] = {}
-
-
-def _url_from_queue(folder: str) -> tuple[str, str] | None:
-    return URLS.get(folder)
-
-
-def _run(spec: TrainSpec) -> dict:
-    stop = threading.Event()
+def _run(spec: TrainSpec, poll_s: float = PAGE_POLL_S) -> dict:
     person = None
     if spec.teacher == "web":
         import pbrl_gym.human.teacher as teacher_module
 
+        urls: multiprocessing.Queue = multiprocessing.get_context("spawn").Queue()
         original = teacher_module.WebTeacher.attach
 
         def attach(self, env):  # the simulated person needs the page's address
-            URLS[spec.out] = (self.url.split("/?")[0], self.server.token)
+            urls.put((self.url.split("/?")[0], self.server.token,
+                      os.path.join(spec.out, QUEUE_FILE)))  # fmt: skip
             original(self, env)
 
         teacher_module.WebTeacher.attach = attach
-        person = threading.Thread(target=_person, args=(spec.out, stop, spec.seed), daemon=True)
+        person = multiprocessing.get_context("spawn").Process(
+            target=_person, args=(urls, poll_s), daemon=True
+        )
         person.start()
     t0 = time.perf_counter()
     summary = train(spec)
     wall = time.perf_counter() - t0
-    stop.set()
     if person is not None:
-        person.join(timeout=5)
+        person.join(timeout=10)
+        if person.is_alive():
+            person.terminate()
         teacher_module.WebTeacher.attach = original
     wait = summary.get("web/wait_s", 0.0)
     return {
@@ -158,7 +168,8 @@ def main() -> None:
         _write(args, {"step_rates": rates, "runs": []})
         return
     root = tempfile.mkdtemp(prefix="bench-web-")
-    base = TrainSpec(env=args.env, steps=args.steps, feedback=args.feedback, seed=args.seed,
+    base = TrainSpec(env=args.env, steps=args.steps, seed=args.seed,
+                     preference={"max_feedback": args.feedback},
                      eval_episodes=1, eval_every=args.steps, progress=False, rerun=False,
                      out=os.path.join(root, "scripted"))  # fmt: skip
     runs = [

@@ -1,7 +1,8 @@
 """Runner of ``benchmarks/protocols/craft_fig11.md``: STAR-discrete, discrete PEBBLE and the
 true-reward DQN on the three CraftEnv tasks, one ``pbrl-gym train`` run at a time, seed-major.
 
-A run whose folder holds ``eval.json`` is skipped; one with ``config.json`` and
+A run whose folder holds ``eval.json``, or that the committed summary records as finished, is
+skipped; one with ``config.json`` and
 ``checkpoint.pt`` but no ``eval.json`` is continued with ``pbrl-gym train --resume``. After
 every run (and with ``--summary-only``) the finished runs are summarised into
 ``docs/results/craft_fig11.json`` and ``.csv``; raw folders stay under ``runs/``.
@@ -89,12 +90,26 @@ def read_run(path: Path) -> dict[str, float] | None:
     }
 
 
+def recorded_runs() -> dict[tuple[str, str, int], dict[str, object]]:
+    """Finished runs of the committed summary, by (task, method, seed): a run whose raw folder
+    is gone (a new machine) keeps its recorded read-outs instead of being run again."""
+    path = RESULTS / "craft_fig11.json"
+    if not path.exists():
+        return {}
+    runs = json.loads(path.read_text())["runs"]
+    return {(r["task"], r["method"], r["seed"]): r for r in runs if r["finished"]}
+
+
 def summarise() -> list[dict[str, object]]:
+    recorded = recorded_runs()
     rows: list[dict[str, object]] = []
     for seed in SEEDS:
         for task in TASKS:
             for method in METHODS:
                 res = read_run(run_dir(task, method, seed))
+                if res is None and (task, method, seed) in recorded:
+                    rows.append(recorded[(task, method, seed)])
+                    continue
                 rows.append({"task": task, "method": method, "seed": seed,
                              "finished": res is not None, **(res or {})})  # fmt: skip
     floors = {task: random_return(task) for task in TASKS}
@@ -161,11 +176,12 @@ def main() -> None:
         print(table())
         return
     if not args.summary_only:
+        recorded = recorded_runs()
         for seed in SEEDS:
             for task in TASKS:
                 for method in METHODS:
                     out = run_dir(task, method, seed)
-                    if (out / "eval.json").exists():
+                    if (out / "eval.json").exists() or (task, method, seed) in recorded:
                         continue
                     if args.stop_at and time.strftime("%H:%M", time.gmtime()) >= args.stop_at:
                         print(f"{args.stop_at} UTC reached: not starting {out}", flush=True)

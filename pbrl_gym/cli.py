@@ -21,6 +21,7 @@ import argparse
 import ast
 import dataclasses
 import inspect
+import os
 import re
 import sys
 import typing
@@ -156,8 +157,10 @@ def _run_train(args: argparse.Namespace) -> int:
     out = args.resume or spec.out_dir
     lines = [f"{k} = {v:.4g}" for k, v in summary.items()]
     print("final evaluation (true reward):\n  " + "\n  ".join(lines))
-    print(f"outputs in {out}/: config.json, metrics.jsonl, checkpoint.pt, eval.json, *.rrd "
-          f"(open with: rerun {out}/train.rrd)")  # fmt: skip
+    files = "config.json, metrics.jsonl, checkpoint.pt, eval.json"
+    if os.path.exists(os.path.join(out, "train.rrd")):
+        files += f", *.rrd (open with: rerun {out}/train.rrd)"
+    print(f"outputs in {out}/: {files}")
     return 0
 
 

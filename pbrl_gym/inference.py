@@ -240,7 +240,7 @@ class EnsembleInference:
         return float(self.mean_rewards(obs_feat[None], act_feat[None])[0])
 
     def relabel(
-        self, obs_feat: np.ndarray, act_feat: np.ndarray, chunk_size: int = 8192
+        self, obs_feat: np.ndarray, act_feat: np.ndarray, chunk_size: int = 1024
     ) -> np.ndarray:
         """Ensemble mean of many non-absorbing rows, ``chunk_size`` rows per pass -> ``(N,)``.
 

@@ -222,7 +222,7 @@ class RewardModel:
             self.encoder.encode_obs(obs), self.encoder.encode_act(act), return_std
         )
 
-    def relabel(self, obs: Any, act: Any, chunk_size: int = 8192) -> np.ndarray:
+    def relabel(self, obs: Any, act: Any, chunk_size: int = 1024) -> np.ndarray:
         """Learned rewards for a whole replay buffer, in chunks (multi-threaded BLAS).
 
         Args:

@@ -113,7 +113,9 @@ def test_fresh_run_into_a_used_folder_is_refused_unless_overwrite(tmp_path, caps
     assert "removed the earlier run's config.json, checkpoint.pt" in capsys.readouterr().err
     rows = [json.loads(line) for line in (out / "metrics.jsonl").read_text().splitlines()]
     assert max(r["step"] for r in rows) == 200  # no rows of the earlier 400-step run
-    assert json.loads((out / "eval.json").read_text())["steps"] == 200
+    evaluation = json.loads((out / "eval.json").read_text())
+    assert evaluation["steps"] == 200
+    assert 100 < evaluation["peak_rss_mb"] < 64_000  # this process's peak, in MB
     assert not (out / "train-resume-1.rrd").exists()
 
 
@@ -143,7 +145,11 @@ def test_snapshot_every_saves_the_actor_and_changes_no_step(tmp_path, capsys):
     assert main([*args, "--out", str(snap), "--snapshot-every", "100"]) == 0
     # chunking learn() at the snapshot steps leaves every logged figure as it was
     assert metrics(snap) == metrics(plain)
-    assert (snap / "eval.json").read_text() == (plain / "eval.json").read_text()
+    def evaluation(run):  # the process's peak memory is no figure of the run
+        return {k: v for k, v in json.loads((run / "eval.json").read_text()).items()
+                if k != "peak_rss_mb"}  # fmt: skip
+
+    assert evaluation(snap) == evaluation(plain)
     files = sorted(p.name for p in (snap / "snapshots").iterdir())
     assert files == ["actor_0000100.pt", "actor_0000200.pt", "actor_0000300.pt"]
     last = torch.load(snap / "snapshots" / files[-1])

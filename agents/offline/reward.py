@@ -56,12 +56,12 @@ def relabel(dataset: OfflineDataset, model: RewardModel, chunk_size: int = 32768
 
     Runs in chunks of ``chunk_size`` transitions, so the extra memory is a few chunk-sized
     activations whatever the dataset's size. Box observations take the online replay buffer's
-    path (:meth:`RewardModel.relabel`, multi-threaded torch).
+    path (:meth:`RewardModel.relabel`, multi-threaded NumPy in its own chunks).
     """
     if isinstance(dataset.observation_space, gym.spaces.Box):
         obs = dataset.observations.reshape(-1, *dataset.observation_space.shape)
         act = dataset.actions.reshape(-1, *dataset.action_space.shape)
-        return model.relabel(obs, act, chunk_size=chunk_size)
+        return model.relabel(obs, act)
     act = dataset.encoder.encode_act(dataset.actions.reshape(-1, *dataset.action_space.shape))
     out = np.empty(dataset.num_transitions, np.float32)
     for start in range(0, dataset.num_transitions, chunk_size):

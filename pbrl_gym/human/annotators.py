@@ -20,7 +20,7 @@ from collections import Counter, defaultdict
 from collections.abc import Iterable, Mapping
 from typing import Any
 
-__all__ = ["counts_by_annotator", "agreement"]
+__all__ = ["counts_by_annotator", "agreement", "agreement_text"]
 
 
 def counts_by_annotator(rows: Iterable[Mapping[str, Any]]) -> dict[str, int]:
@@ -50,3 +50,17 @@ def agreement(rows: Iterable[Mapping[str, Any]]) -> dict[str, float | int]:
         "agree": agree,
         "rate": agree / len(multi) if multi else float("nan"),
     }
+
+
+def agreement_text(agree: Mapping[str, Any]) -> str:
+    """One line for :func:`agreement`'s figures, e.g. ``agreement 0.75 on 4 shared pairs``.
+
+    Example:
+        >>> agreement_text({"pairs": 0, "agree": 0, "rate": float("nan")})
+        'no pair labelled by two annotators'
+        >>> agreement_text({"pairs": 4, "agree": 3, "rate": 0.75})
+        'agreement 0.75 on 4 shared pairs'
+    """
+    if not agree["pairs"]:
+        return "no pair labelled by two annotators"
+    return f"agreement {agree['rate']:.2f} on {agree['pairs']} shared pairs"

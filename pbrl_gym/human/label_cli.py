@@ -14,6 +14,7 @@ import sys
 import time
 
 from pbrl_gym.errors import ConfigError
+from pbrl_gym.human.annotators import agreement_text
 from pbrl_gym.human.export import decode_payload, export_labels
 from pbrl_gym.human.queue import LabelQueue
 from pbrl_gym.human.runner import LabelServer
@@ -88,6 +89,6 @@ def run(args: argparse.Namespace) -> int:
     counts = ", ".join(f"{k}: {v}" for k, v in p["by_annotator"].items()) or "none"
     agree = p["agreement"]
     print(f"{p['labelled_total']} of {p['asked_total']} pairs labelled; by annotator: {counts}; "
-          f"agreement on {agree['pairs']} shared pairs: {agree['rate']:.2f}")  # fmt: skip
+          f"{agreement_text(agree)}")  # fmt: skip
     queue.close()
     return 0

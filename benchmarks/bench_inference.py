@@ -10,7 +10,10 @@ The default ensemble (3 members of 3x256) on HalfCheetah-v5 features (D = 24), f
 - ``numba``: :meth:`EnsembleInference.step_reward`, one compiled call per row (one row only).
 
 The options run in turn, ``--repeats`` rounds of ``--seconds`` each, and the fastest round
-of each is reported.
+of each is reported. Two floors of this machine come with them: the time to read the
+ensemble's float32 weights once (the least a one-row pass can cost, since every weight is used
+once per row and they do not fit a core's L2 cache), and the time per row at the rate of a
+large one-thread float32 matrix product (the least a many-row pass can cost).
 Prints a table and writes ``docs/results/speed_inference.json``.
 
 Usage: python benchmarks/bench_inference.py [--seconds 0.5] [--repeats 5]
@@ -62,6 +65,45 @@ def options(model: RewardModel, rows: int) -> dict[str, Callable[[np.ndarray, np
     return out
 
 
+def _best_of(fn: Callable[[], object], seconds: float, repeats: int) -> float:
+    """Fastest mean seconds per call of ``fn`` over ``repeats`` rounds of ``seconds``."""
+    best = np.inf
+    for _ in range(repeats):
+        calls, t0 = 0, time.perf_counter()
+        while calls < 3 or time.perf_counter() - t0 < seconds:
+            fn()
+            calls += 1
+        best = min(best, (time.perf_counter() - t0) / calls)
+    return best
+
+
+def floors(model: RewardModel, seconds: float, repeats: int) -> dict[str, float]:
+    """Weight bytes, the time to read them once, and the one-thread GEMM rate."""
+    weights = [p.detach().numpy().astype(np.float32).ravel() for p in model.net.parameters()]
+    flat = np.concatenate(weights)
+    flops_per_row = 2.0 * sum(w.size for w in weights)  # one multiply-add per weight and row
+    if HAVE_NUMBA:
+        import numba
+
+        @numba.njit(fastmath=True, cache=False)
+        def read(x: np.ndarray) -> float:
+            total = np.float32(0.0)
+            for i in range(x.shape[0]):
+                total += x[i]
+            return total
+
+        read(flat)
+        read_s = _best_of(lambda: read(flat), seconds, repeats)
+    else:
+        read_s = _best_of(lambda: np.add.reduce(flat), seconds, repeats)
+    a = np.random.default_rng(0).normal(size=(1024, 1024)).astype(np.float32)
+    gemm_s = _best_of(lambda: single_threaded(np.matmul, a, a), seconds, repeats)
+    gflops = 2.0 * 1024**3 / gemm_s / 1e9
+    return {"weight_bytes": float(flat.nbytes), "read_weights_us": 1e6 * read_s,
+            "gemm_gflops_one_thread": gflops, "flops_per_row": flops_per_row,
+            "gemm_floor_us_per_row": 1e6 * flops_per_row / (gflops * 1e9)}  # fmt: skip
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--env", default="HalfCheetah-v5")
@@ -94,12 +136,18 @@ def main() -> None:
     for r in results:
         us = r["us_per_call"]
         print(f"{r['rows']:4d} {r['option']:14s} {us:9.1f} {us / r['rows']:8.1f}")
+    floor = floors(model, args.seconds, args.repeats)
+    print(f"floors: reading the {floor['weight_bytes'] / 2**20:.2f} MiB of weights once "
+          f"{floor['read_weights_us']:.1f} us; one-thread float32 GEMM "
+          f"{floor['gemm_gflops_one_thread']:.0f} GFLOP/s, so {floor['flops_per_row'] / 1e6:.2f} "
+          f"MFLOP per row take at least {floor['gemm_floor_us_per_row']:.1f} us")  # fmt: skip
     summary = {
         "date": datetime.now(UTC).strftime("%Y-%m-%d %H:%M UTC"),
         "cpu_count": os.cpu_count(),
         "load_average_1m": os.getloadavg()[0],
         "env": args.env,
         "results": results,
+        "floors": floor,
     }
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(summary, indent=2) + "\n")

@@ -7,8 +7,12 @@ skipped; one with ``config.json`` and
 every run (and with ``--summary-only``) the finished runs are summarised into
 ``docs/results/craft_fig11.json`` and ``.csv``; raw folders stay under ``runs/``.
 
+Two runners can share the runs (each takes a run by writing its pid to ``runner.lock`` in the
+run's folder, and skips runs a live runner holds): start the second with ``--reverse``.
+
 Example:
     python benchmarks/craft_fig11.py --stop-at 15:38
+    python benchmarks/craft_fig11.py --reverse
     python benchmarks/craft_fig11.py --summary-only
     python benchmarks/craft_fig11.py --table
 """
@@ -52,7 +56,8 @@ def command(task: str, method: str, seed: int) -> list[str]:
         cmd += ["--max-feedback", "1000", "--queries-per-feedback", "60"]
         cmd += ["--reward-updates", "50"]
     cmd += ["--eval-episodes", str(EVAL_EPISODES), "--no-rerun", "--no-progress"]
-    return cmd + ["--out", str(run_dir(task, method, seed))]
+    # --overwrite: a folder without a checkpoint holds at most a stopped run's first steps
+    return cmd + ["--out", str(run_dir(task, method, seed)), "--overwrite"]
 
 
 def random_return(task: str) -> tuple[float, float]:
@@ -88,6 +93,28 @@ def read_run(path: Path) -> dict[str, float] | None:
         "wall_s": max(times) if times else float("nan"),
         "labels": labels[-1] if labels and labels[-1] is not None else float("nan"),
     }
+
+
+RUNNER_LOCK = "runner.lock"
+
+
+def _claim(out: Path) -> bool:
+    """Take ``out`` for this runner: False if a live runner holds it (its pid in the lock)."""
+    out.mkdir(parents=True, exist_ok=True)
+    lock = out / RUNNER_LOCK
+    if lock.exists():
+        try:
+            os.kill(int(lock.read_text()), 0)
+            return False
+        except (ProcessLookupError, ValueError):
+            lock.unlink()  # left by a runner that was stopped
+    try:
+        fd = os.open(lock, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
+    except FileExistsError:
+        return False
+    os.write(fd, str(os.getpid()).encode())
+    os.close(fd)
+    return True
 
 
 def recorded_runs() -> dict[tuple[str, str, int], dict[str, object]]:
@@ -169,6 +196,9 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--stop-at", default=None, help="HH:MM UTC after which no run starts")
     parser.add_argument("--summary-only", action="store_true")
+    parser.add_argument(
+        "--reverse", action="store_true", help="last run first (a second runner beside a first one)"
+    )
     parser.add_argument("--table", action="store_true", help="print the summary as Markdown")
     args = parser.parse_args()
     if args.table:
@@ -177,25 +207,26 @@ def main() -> None:
         return
     if not args.summary_only:
         recorded = recorded_runs()
-        for seed in SEEDS:
-            for task in TASKS:
-                for method in METHODS:
-                    out = run_dir(task, method, seed)
-                    if (out / "eval.json").exists() or (task, method, seed) in recorded:
-                        continue
-                    if args.stop_at and time.strftime("%H:%M", time.gmtime()) >= args.stop_at:
-                        print(f"{args.stop_at} UTC reached: not starting {out}", flush=True)
-                        summarise()
-                        return
-                    if (out / "config.json").exists() and (out / "checkpoint.pt").exists():
-                        cmd = [sys.executable, "-m", "pbrl_gym.cli", "train", "--resume", str(out)]
-                    else:
-                        cmd = command(task, method, seed)
-                    print(time.strftime("%H:%M:%S"), " ".join(cmd[2:]), flush=True)
-                    start = time.time()
-                    proc = subprocess.run(cmd, cwd=ROOT, env=os.environ.copy(), check=False)
-                    print(f"  rc {proc.returncode}, {time.time() - start:.0f} s", flush=True)
-                    summarise()
+        order = [(seed, task, method) for seed in SEEDS for task in TASKS for method in METHODS]
+        for seed, task, method in reversed(order) if args.reverse else order:
+            out = run_dir(task, method, seed)
+            if (out / "eval.json").exists() or (task, method, seed) in recorded:
+                continue
+            if args.stop_at and time.strftime("%H:%M", time.gmtime()) >= args.stop_at:
+                print(f"{args.stop_at} UTC reached: not starting {out}", flush=True)
+                break
+            if not _claim(out):
+                continue  # another runner has it
+            if (out / "config.json").exists() and (out / "checkpoint.pt").exists():
+                cmd = [sys.executable, "-m", "pbrl_gym.cli", "train", "--resume", str(out)]
+            else:
+                cmd = command(task, method, seed)
+            print(time.strftime("%H:%M:%S"), " ".join(cmd[2:]), flush=True)
+            start = time.time()
+            proc = subprocess.run(cmd, cwd=ROOT, env=os.environ.copy(), check=False)
+            print(f"  rc {proc.returncode}, {time.time() - start:.0f} s", flush=True)
+            (out / RUNNER_LOCK).unlink(missing_ok=True)
+            summarise()
     summarise()
 
 

@@ -39,6 +39,25 @@ HAVE_NUMBA = numba is not None
 """True when numba is installed and :meth:`EnsembleInference.step_reward` runs compiled."""
 
 
+def _add_rows(out, x, w):  # pragma: no cover - compiled by numba
+    """``out += x @ w`` for one row ``x: (K,)`` and ``w: (K, N)``, four rows of ``w`` per pass
+    over ``out`` (a quarter of the loads and stores of ``out`` of one row at a time)."""
+    n = w.shape[0]
+    k = 0
+    while k + 4 <= n:
+        a0, a1, a2, a3 = x[k], x[k + 1], x[k + 2], x[k + 3]
+        w0, w1, w2, w3 = w[k], w[k + 1], w[k + 2], w[k + 3]
+        for j in range(out.shape[0]):
+            out[j] += a0 * w0[j] + a1 * w1[j] + a2 * w2[j] + a3 * w3[j]
+        k += 4
+    while k < n:
+        a = x[k]
+        wk = w[k]
+        for j in range(out.shape[0]):
+            out[j] += a * wk[j]
+        k += 1
+
+
 def _step_kernel(obs, act, w0, b0, ws, bs, shift):  # pragma: no cover - compiled by numba
     """Mean shifted reward of one row ``(obs, act)``; arguments as in :class:`EnsembleInference`.
 
@@ -46,17 +65,9 @@ def _step_kernel(obs, act, w0, b0, ws, bs, shift):  # pragma: no cover - compile
     ``(M, fan_in, fan_out)`` weights and ``(M, fan_out)`` biases, ``shift: (M,)``.
     """
     h0 = b0.copy()
-    n_obs = obs.shape[0]
-    for k in range(n_obs):  # first layer, one weight row per input feature
-        a = obs[k]
-        wk = w0[k]
-        for j in range(h0.shape[0]):
-            h0[j] += a * wk[j]
-    for k in range(act.shape[0]):  # the absorbing flag's row is skipped: the flag is 0
-        a = act[k]
-        wk = w0[n_obs + k]
-        for j in range(h0.shape[0]):
-            h0[j] += a * wk[j]
+    n_obs, n_act = obs.shape[0], act.shape[0]
+    _add_rows(h0, obs, w0[:n_obs])  # first layer, one weight row per input feature
+    _add_rows(h0, act, w0[n_obs : n_obs + n_act])  # the absorbing flag's row: the flag is 0
     for j in range(h0.shape[0]):
         if h0[j] < 0.0:
             h0[j] *= 0.01
@@ -68,13 +79,8 @@ def _step_kernel(obs, act, w0, b0, ws, bs, shift):  # pragma: no cover - compile
         h = h0[mm * width : (mm + 1) * width]
         i = 0
         for w in ws:
-            wm = w[mm]
             out = bs[i][mm].copy()
-            for k in range(wm.shape[0]):
-                a = h[k]
-                wk = wm[k]
-                for j in range(out.shape[0]):
-                    out[j] += a * wk[j]
+            _add_rows(out, h, w[mm])
             if i < last:
                 for j in range(out.shape[0]):
                     if out[j] < 0.0:
@@ -86,6 +92,7 @@ def _step_kernel(obs, act, w0, b0, ws, bs, shift):  # pragma: no cover - compile
 
 
 if numba is not None:
+    _add_rows = numba.njit(cache=True, nogil=True, fastmath=True)(_add_rows)
     _step_kernel = numba.njit(cache=True, nogil=True, fastmath=True)(_step_kernel)
 
 

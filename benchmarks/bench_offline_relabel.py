@@ -76,7 +76,7 @@ def main() -> None:
         offline_s = time.perf_counter() - t0
     raw = ds.observations.reshape(n, -1)
     t1 = time.perf_counter()
-    online = model.relabel(raw, ds.actions, chunk_size=args.chunk_size)
+    online = model.relabel(raw, ds.actions)  # its default chunks, as the replay buffer's path
     online_s = time.perf_counter() - t1
     np.testing.assert_allclose(offline, online, rtol=1e-5, atol=1e-6)
     fig = {

@@ -9,14 +9,16 @@ from pbrl_gym import PreferenceConfig
 @pytest.mark.slow
 @pytest.mark.xfail(
     strict=True,
-    reason="measured: offline STAR scored -18 normalised against the threshold of 60, no better "
-    "than behaviour cloning; with eta=0 the same, so the PMR reward is the suspect",
+    reason="measured (seed 0): STAR -18, STAR with margin 0 -20 and MR (IQL on a plain "
+    "Bradley-Terry reward) -17 normalised, against BC 55 and IQL on the true reward 84: from 100 "
+    "labels no learned reward leads IQL-style extraction to the swing-up here, so the threshold "
+    "of 60 is out of reach for every preference method, not for STAR's parts alone",
 )
 def test_star_from_100_scripted_labels_beats_behaviour_cloning(minari_root):
     """20 Pendulum episodes, half swing-up (about -150), half damped (about -1850).
 
-    Behaviour cloning averages pumping and braking in the hanging states and stays near the
-    bottom (normalised score about 10); offline STAR, from 100 scripted labels and no reward,
+    Behaviour cloning averages pumping and braking in the hanging states (normalised score 55
+    measured); offline STAR, from 100 scripted labels and no reward,
     must pick the swing-up actions. A reward model, critic or AWR weighting that does not work
     leaves it at behaviour cloning's level.
     """

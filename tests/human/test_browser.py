@@ -8,7 +8,7 @@ import subprocess
 import sys
 import time
 
-from conftest import ARTIFACTS, queued_run
+from _labelling import ARTIFACTS, queued_run
 
 from pbrl_gym.human import LabelQueue
 from pbrl_gym.human.teacher import QUEUE_FILE

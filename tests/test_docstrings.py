@@ -33,6 +33,10 @@ MODULES = [
     "agents.common.feedback",
     "agents.common.episodes",
     "agents.graph_q_state",
+    "pbrl_gym.sweep",
+    "pbrl_gym.sweep.cli",
+    "pbrl_gym.sweep.progress",
+    "pbrl_gym.sweep.recorded",
 ]
 
 

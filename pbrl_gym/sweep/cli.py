@@ -34,6 +34,9 @@ def add_sweep_arguments(parser: argparse.ArgumentParser) -> None:
     )  # fmt: skip
     parser.add_argument("--poll", type=float, default=15.0, metavar="S",
                         help="seconds between progress lines (%(default)s)")  # fmt: skip
+    parser.add_argument("--recorded", default=None, metavar="CSV",
+                        help="an earlier report's results.csv: the finished trials it holds "
+                             "are not run again (e.g. after moving to a new machine)")  # fmt: skip
 
 
 def add_report_arguments(parser: argparse.ArgumentParser) -> None:
@@ -47,6 +50,9 @@ def add_report_arguments(parser: argparse.ArgumentParser) -> None:
                              "STAR variants over PEBBLE)")  # fmt: skip
     parser.add_argument("--parquet", action="store_true", help="also write results.parquet")
     parser.add_argument("--no-plots", action="store_true", help="skip the PNG charts")
+    parser.add_argument("--recorded", default=None, metavar="CSV",
+                        help="an earlier report's results.csv: its trials are reported beside "
+                             "the folder's")  # fmt: skip
     parser.add_argument("--reps", type=int, default=2000,
                         help="bootstrap samples of every interval (%(default)s)")  # fmt: skip
 
@@ -73,7 +79,7 @@ def run_sweep_command(args: argparse.Namespace) -> int:
             raise ConfigError(f"--max-parallel {args.max_parallel}: expected at least 1.")
         spec = load_sweep(args.file)
         result = run_sweep(spec, args.out, max_parallel=args.max_parallel,
-                           address=args.address, poll_s=args.poll,
+                           address=args.address, poll_s=args.poll, recorded=args.recorded,
                            echo=lambda s: print(s, flush=True))  # fmt: skip
     except PbRLError as exc:
         print(f"pbrl-gym sweep: error: {exc}", file=sys.stderr)
@@ -103,7 +109,8 @@ def run_report_command(args: argparse.Namespace) -> int:
                 pairs.append((x, y))
         baseline = None if args.baseline == "none" else args.baseline
         out = report(args.dir, baseline=baseline, pairs=pairs, parquet=args.parquet,
-                     plots=not args.no_plots, reps=args.reps)  # fmt: skip
+                     plots=not args.no_plots, reps=args.reps,
+                     recorded=args.recorded)  # fmt: skip
     except PbRLError as exc:
         print(f"pbrl-gym report: error: {exc}", file=sys.stderr)
         return 2

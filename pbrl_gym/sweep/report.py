@@ -29,6 +29,7 @@ from typing import Any
 import numpy as np
 
 from pbrl_gym.errors import ConfigError
+from pbrl_gym.sweep.recorded import COLUMNS, load_recorded
 
 __all__ = [
     "aggregate",
@@ -79,14 +80,19 @@ def _read_jsonl(path: str) -> list[dict[str, Any]]:
     return rows
 
 
-def gather(sweep_dir: str) -> Any:
+def gather(sweep_dir: str, recorded: str | os.PathLike[str] | None = None) -> Any:
     """Every evaluation of every trial under ``sweep_dir`` as a tidy ``pandas.DataFrame``.
 
     Columns: ``task, env, suite, method, algo, seed, step, final, score, return_true,
     success_rate``; ``final`` marks the evaluation in ``eval.json``.
 
+    Args:
+        sweep_dir: The sweep's ``--out`` folder.
+        recorded: An earlier report's ``results.csv``: its rows are added for the trials that
+            ``sweep_dir`` does not hold (see :mod:`pbrl_gym.sweep.recorded`).
+
     Raises:
-        ConfigError: If ``sweep_dir`` holds no trial (no ``trial.json``).
+        ConfigError: If neither ``sweep_dir`` nor ``recorded`` holds a trial.
     """
     import pandas as pd
 
@@ -116,12 +122,20 @@ def gather(sweep_dir: str) -> Any:
                 "score": success if success is not None else e["eval/return_true"],
                 "return_true": e["eval/return_true"], "success_rate": success,
             })  # fmt: skip
-    if not rows:
+    table = pd.DataFrame(rows, columns=list(COLUMNS))
+    if recorded is not None:
+        kept = load_recorded(recorded)
+        here = set(zip(table["task"], table["method"], table["seed"], strict=True))
+        keys = zip(kept["task"], kept["method"], kept["seed"], strict=True)
+        kept = kept[[k not in here for k in keys]]
+        table = pd.concat([table, kept], ignore_index=True) if len(table) else kept
+    if not len(table):
         raise ConfigError(
             f"report({sweep_dir!r}): expected trial folders written by pbrl-gym sweep "
             "(with trial.json and metrics.jsonl); found none. Pass the sweep's --out folder."
         )
-    return pd.DataFrame(rows).sort_values(["task", "method", "seed", "step"], ignore_index=True)
+    table["final"] = table["final"].astype(bool)
+    return table.sort_values(["task", "method", "seed", "step"], ignore_index=True)
 
 
 def normalise(final: Any, baseline: str | None) -> tuple[Any, list[str]]:
@@ -244,7 +258,9 @@ def _markdown(per_task: Any, scores: list[dict], prob: list[dict], notes: list[s
         cells = []
         for m in methods:
             mean, std, n = row[(m, "mean")], row[(m, "std")], row[(m, "count")]
-            cells.append("-" if not n else f"{mean:.3g} ± {0 if n < 2 else std:.2g} (n={n:.0f})")
+            cells.append(
+                "-" if not n > 0 else f"{mean:.3g} ± {0 if n < 2 else std:.2g} (n={n:.0f})"
+            )
         lines.append(f"| {task} | " + " | ".join(cells) + " |")
     if scores:
         lines += ["", "## Normalised score (method / baseline per task), rliable, 95% "
@@ -281,6 +297,7 @@ def report(
     parquet: bool = False,
     plots: bool = True,
     reps: int = REPS,
+    recorded: str | os.PathLike[str] | None = None,
 ) -> dict[str, Any]:
     """Gather, score and chart a sweep folder into ``sweep_dir/report/``.
 
@@ -292,6 +309,8 @@ def report(
         parquet: Also write ``results.parquet``.
         plots: Write ``curves.png`` and ``scores.png``.
         reps: Bootstrap samples of every interval.
+        recorded: An earlier report's ``results.csv`` whose trials are reported beside the
+            folder's (see :func:`gather`).
 
     Returns:
         ``{"markdown": ..., "scores": [...], "improvement": [...], "files": [...]}``.
@@ -309,7 +328,7 @@ def report(
         if os.path.exists(plan):
             with open(plan, encoding="utf-8") as f:
                 baseline = json.load(f).get("baseline")
-    table = gather(sweep_dir)
+    table = gather(sweep_dir, recorded)
     out = os.path.join(sweep_dir, "report")
     os.makedirs(out, exist_ok=True)
     files = [os.path.join(out, "results.csv")]
@@ -330,7 +349,7 @@ def report(
     pd.DataFrame(scores).to_csv(os.path.join(out, "scores.csv"), index=False)
     pd.DataFrame(prob).to_csv(os.path.join(out, "improvement.csv"), index=False)
     per_task = final.pivot_table(index="task", columns="method", values="score",
-                                 aggfunc=["mean", "std", "count"])  # fmt: skip
+                                 aggfunc=["mean", "std", "count"], dropna=False)  # fmt: skip
     per_task = per_task.swaplevel(0, 1, axis=1).sort_index(axis=1)
     text = f"# Sweep report: {sweep_dir}\n\nBaseline: {baseline}\n\n"
     text += _markdown(per_task, scores, prob, notes) if len(final) else "No finished trial.\n"

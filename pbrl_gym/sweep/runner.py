@@ -32,6 +32,7 @@ from typing import Any
 
 from pbrl_gym.sweep.plan import Trial, check_planned, plan_trials, steps_done, trial_status
 from pbrl_gym.sweep.progress import Progress
+from pbrl_gym.sweep.recorded import check_recorded, finished_trials, load_recorded
 from pbrl_gym.sweep.spec import SweepSpec
 
 __all__ = ["SweepResult", "free_cores", "run_sweep", "run_trial"]
@@ -138,6 +139,7 @@ def run_sweep(
     address: str | None = None,
     echo: Callable[[str], None] = print,
     poll_s: float = 15.0,
+    recorded: str | os.PathLike[str] | None = None,
 ) -> SweepResult:
     """Run (or continue) every unfinished trial of ``spec`` under the folder ``out``.
 
@@ -149,9 +151,12 @@ def run_sweep(
         address: Ray cluster address (``ray.init(address=...)``); None starts a local Ray.
         echo: Receives the progress lines.
         poll_s: Seconds between progress lines while nothing finishes.
+        recorded: A ``results.csv`` of an earlier report: the trials it holds as finished are
+            not run (see :mod:`pbrl_gym.sweep.recorded`).
 
     Raises:
-        ConfigError: A trial folder planned with other settings (see :func:`check_planned`).
+        ConfigError: A trial folder planned with other settings (see :func:`check_planned`),
+            or a recorded trial that differs from the plan.
     """
     import ray
 
@@ -161,11 +166,17 @@ def run_sweep(
     for t in trials:
         check_planned(t)
     _write_plan(spec, trials, out)
-    result = SweepResult(skipped=[t.trial_id for t in trials if trial_status(t) == "done"])
-    pending = [t for t in trials if trial_status(t) != "done"]
+    kept = set()
+    if recorded is not None:
+        kept = check_recorded(trials, finished_trials(load_recorded(recorded)))
+    done = [t for t in trials if t.trial_id in kept or trial_status(t) == "done"]
+    result = SweepResult(skipped=[t.trial_id for t in done])
+    pending = [t for t in trials if t not in done]
     total = sum(t.steps for t in trials)
-    progress = Progress(total, sum(steps_done(t) for t in trials), time.monotonic())
-    echo(f"sweep {spec.name}: {len(trials)} trials, {len(result.skipped)} already done, "
+    progress = Progress(total, sum(t.steps if t.trial_id in kept else steps_done(t)
+                                   for t in trials), time.monotonic())  # fmt: skip
+    where = f" ({len(kept)} of them recorded in {os.fspath(recorded)})" if recorded else ""
+    echo(f"sweep {spec.name}: {len(trials)} trials, {len(result.skipped)} already done{where}, "
          f"{sum(trial_status(t) == 'resumable' for t in pending)} to resume")  # fmt: skip
     if not pending:
         return result
@@ -181,7 +192,7 @@ def run_sweep(
     running: dict[Any, Trial] = {}
 
     def show() -> None:
-        steps = sum(steps_done(t) for t in trials)
+        steps = sum(t.steps if t.trial_id in kept else steps_done(t) for t in trials)
         line = progress.line(
             len(result.skipped) + len(result.done), len(running), len(pending), len(result.failed),
             steps, time.monotonic(),

@@ -1,0 +1,79 @@
+from __future__ import annotations
+
+import tomllib
+
+import pytest
+from test_report import CHEETAH, write_trial
+
+from pbrl_gym.cli import main
+from pbrl_gym.errors import ConfigError
+from pbrl_gym.sweep import parse_sweep, plan_trials
+from pbrl_gym.sweep.recorded import check_recorded, finished_trials, load_recorded
+from pbrl_gym.sweep.report import gather, report
+from pbrl_gym.sweep.runner import run_sweep
+
+SWEEP = """
+name = "rec"
+seeds = [0, 1]
+algos = ["sac-true"]
+[flags]
+steps = 200
+[[tasks]]
+name = "cheetah"
+env = "dm_control/cheetah-run-v0"
+"""
+
+
+def _record(tmp_path):
+    """A report's results.csv of a sweep folder with seed 0 finished and seed 1 stopped."""
+    old = tmp_path / "old"
+    write_trial(old, "cheetah", CHEETAH, "sac-true", 0, [0.2, 1.0])
+    write_trial(old, "cheetah", CHEETAH, "sac-true", 1, [0.3], finished=False)
+    report(str(old), baseline=None, plots=False, reps=20)
+    return old / "report" / "results.csv"
+
+
+def test_finished_trials_are_those_with_a_final_row(tmp_path):
+    table = load_recorded(_record(tmp_path))
+    assert finished_trials(table) == {("cheetah", "sac-true", 0): (CHEETAH, "sac-true")}
+
+
+def test_a_sweep_skips_recorded_trials_and_refuses_changed_ones(tmp_path):
+    csv = _record(tmp_path)
+    spec = parse_sweep(tomllib.loads(SWEEP))
+    trials = plan_trials(spec, tmp_path / "new")
+    recorded = finished_trials(load_recorded(csv))
+    assert check_recorded(trials, recorded) == {"cheetah/sac-true/seed-0"}
+    other = plan_trials(
+        parse_sweep(tomllib.loads(SWEEP.replace("cheetah-run", "walker-walk"))), tmp_path / "x"
+    )
+    with pytest.raises(ConfigError, match="recorded with env and algo"):
+        check_recorded(other, recorded)
+    # with every trial recorded the sweep has nothing to run (and starts no Ray)
+    one = parse_sweep(tomllib.loads(SWEEP.replace("seeds = [0, 1]", "seeds = [0]")))
+    lines = []
+    result = run_sweep(one, tmp_path / "new", recorded=csv, echo=lines.append)
+    assert result.skipped == ["cheetah/sac-true/seed-0"] and not result.done
+    assert "1 already done (1 of them recorded in" in lines[0]
+
+
+def test_report_adds_recorded_trials_beside_the_folders(tmp_path):
+    csv = _record(tmp_path)
+    new = tmp_path / "new"
+    write_trial(new, "cheetah", CHEETAH, "sac-true", 1, [0.5, 2.0])  # seed 1 finished here
+    table = gather(str(new), csv)
+    finals = table[table["final"]].set_index("seed")["score"].to_dict()
+    assert finals == {0: 10.0, 1: 20.0}  # seed 0 from the file, seed 1 from the folder
+    assert len(table[table["seed"] == 1]) == 2  # the file's stopped seed 1 is not mixed in
+    assert len(gather(str(tmp_path / "empty"), csv)) == 3  # a new machine's empty folder
+
+
+def test_bad_recorded_files_get_clear_errors(tmp_path, capsys):
+    with pytest.raises(ConfigError, match="no such file"):
+        load_recorded(tmp_path / "missing.csv")
+    bad = tmp_path / "bad.csv"
+    bad.write_text("task,seed\ncheetah,0\n")
+    with pytest.raises(ConfigError, match="missing env, suite, method"):
+        load_recorded(bad)
+    assert main(["report", str(tmp_path), "--recorded", str(bad), "--no-plots"]) == 2
+    assert "missing env" in capsys.readouterr().err

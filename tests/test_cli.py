@@ -145,6 +145,7 @@ def test_snapshot_every_saves_the_actor_and_changes_no_step(tmp_path, capsys):
     assert main([*args, "--out", str(snap), "--snapshot-every", "100"]) == 0
     # chunking learn() at the snapshot steps leaves every logged figure as it was
     assert metrics(snap) == metrics(plain)
+
     def evaluation(run):  # the process's peak memory is no figure of the run
         return {k: v for k, v in json.loads((run / "eval.json").read_text()).items()
                 if k != "peak_rss_mb"}  # fmt: skip

@@ -173,8 +173,11 @@ def run_sweep(
     result = SweepResult(skipped=[t.trial_id for t in done])
     pending = [t for t in trials if t not in done]
     total = sum(t.steps for t in trials)
-    progress = Progress(total, sum(t.steps if t.trial_id in kept else steps_done(t)
-                                   for t in trials), time.monotonic())  # fmt: skip
+
+    def steps_now() -> int:  # a recorded trial counts as its planned steps
+        return sum(t.steps if t.trial_id in kept else steps_done(t) for t in trials)
+
+    progress = Progress(total, steps_now(), time.monotonic())
     where = f" ({len(kept)} of them recorded in {os.fspath(recorded)})" if recorded else ""
     echo(f"sweep {spec.name}: {len(trials)} trials, {len(result.skipped)} already done{where}, "
          f"{sum(trial_status(t) == 'resumable' for t in pending)} to resume")  # fmt: skip
@@ -192,7 +195,7 @@ def run_sweep(
     running: dict[Any, Trial] = {}
 
     def show() -> None:
-        steps = sum(t.steps if t.trial_id in kept else steps_done(t) for t in trials)
+        steps = steps_now()
         line = progress.line(
             len(result.skipped) + len(result.done), len(running), len(pending), len(result.failed),
             steps, time.monotonic(),

@@ -58,10 +58,17 @@ def episode_buffer(
         if terms[-1] or truncs[-1]:
             break
     return EpisodeBuffer(
-        id=episode_id, seed=seed, observations=np.stack(observations),
+        id=episode_id, seed=seed, observations=_stack(observations),
         actions=np.stack(actions), rewards=np.asarray(rewards), terminations=np.asarray(terms),
         truncations=np.asarray(truncs),
     )  # fmt: skip
+
+
+def _stack(observations: list[Any]) -> Any:
+    """Stack an episode's observations, key by key for Dict observations (Minari's layout)."""
+    if isinstance(observations[0], dict):
+        return {k: _stack([o[k] for o in observations]) for k in observations[0]}
+    return np.stack(observations)
 
 
 def collect_policy(

@@ -13,7 +13,8 @@ The options run in turn, ``--repeats`` rounds of ``--seconds`` each, and the fas
 of each is reported. Two floors of this machine come with them: the time to read the
 ensemble's float32 weights once (the least a one-row pass can cost, since every weight is used
 once per row and they do not fit a core's L2 cache), and the time per row at the rate of a
-large one-thread float32 matrix product (the least a many-row pass can cost).
+large one-thread float32 matrix product (the least a many-row pass can cost), and the same
+rate at the 16-row shape of a vector env's hidden layers, where it is lower.
 Prints a table and writes ``docs/results/speed_inference.json``.
 
 Usage: python benchmarks/bench_inference.py [--seconds 0.5] [--repeats 5]
@@ -99,9 +100,27 @@ def floors(model: RewardModel, seconds: float, repeats: int) -> dict[str, float]
     a = np.random.default_rng(0).normal(size=(1024, 1024)).astype(np.float32)
     gemm_s = _best_of(lambda: single_threaded(np.matmul, a, a), seconds, repeats)
     gflops = 2.0 * 1024**3 / gemm_s / 1e9
+    # The same rate at a vector env's shape: one hidden layer of every member for 16 rows,
+    # (M, 16, H) @ (M, H, H), by NumPy and by torch, one thread each; the faster one counts.
+    m, h = model.config.ensemble_size, model.config.reward_hidden_sizes[-1]
+    rng = np.random.default_rng(0)
+    x16 = rng.normal(size=(m, 16, h)).astype(np.float32)
+    w16 = rng.normal(size=(m, h, h)).astype(np.float32)
+    t16 = (torch.from_numpy(x16), torch.from_numpy(w16))
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        np16 = _best_of(lambda: single_threaded(np.matmul, x16, w16), seconds, repeats)
+        torch16 = _best_of(lambda: torch.bmm(*t16), seconds, repeats)
+    finally:
+        torch.set_num_threads(threads)
+    gflops16 = 2.0 * m * 16 * h * h / min(np16, torch16) / 1e9
     return {"weight_bytes": float(flat.nbytes), "read_weights_us": 1e6 * read_s,
             "gemm_gflops_one_thread": gflops, "flops_per_row": flops_per_row,
-            "gemm_floor_us_per_row": 1e6 * flops_per_row / (gflops * 1e9)}  # fmt: skip
+            "gemm_floor_us_per_row": 1e6 * flops_per_row / (gflops * 1e9),
+            "gemm16_numpy_us": 1e6 * np16, "gemm16_torch_us": 1e6 * torch16,
+            "gemm16_gflops_one_thread": gflops16,
+            "gemm16_floor_us_per_row": 1e6 * flops_per_row / (gflops16 * 1e9)}  # fmt: skip
 
 
 def main() -> None:
@@ -141,6 +160,10 @@ def main() -> None:
           f"{floor['read_weights_us']:.1f} us; one-thread float32 GEMM "
           f"{floor['gemm_gflops_one_thread']:.0f} GFLOP/s, so {floor['flops_per_row'] / 1e6:.2f} "
           f"MFLOP per row take at least {floor['gemm_floor_us_per_row']:.1f} us")  # fmt: skip
+    print(f"        at 16 rows (one hidden layer of all members: NumPy "
+          f"{floor['gemm16_numpy_us']:.1f} us, torch {floor['gemm16_torch_us']:.1f} us) the "
+          f"one-thread rate is {floor['gemm16_gflops_one_thread']:.0f} GFLOP/s, so at least "
+          f"{floor['gemm16_floor_us_per_row']:.1f} us per row")  # fmt: skip
     summary = {
         "date": datetime.now(UTC).strftime("%Y-%m-%d %H:%M UTC"),
         "cpu_count": os.cpu_count(),

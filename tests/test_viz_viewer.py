@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import shutil
+import signal
 import socket
 import subprocess
 import sys
@@ -76,8 +77,10 @@ def test_recording_opens_in_the_web_viewer_with_its_views_filled(tmp_path):
         [rerun, "--web-viewer", "--renderer", "webgl", str(path),
          "--web-viewer-port", str(web), "--port", str(grpc)],
         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-        env=dict(os.environ, RERUN_ANALYTICS="0"),
+        env=dict(os.environ, RERUN_ANALYTICS="0"), start_new_session=True,
     )  # fmt: skip
+    # `rerun` is a Python launcher that starts the viewer binary as its child: the whole
+    # session is killed at the end, or the viewer outlives the test, busy on a core.
     url = f"http://127.0.0.1:{web}/?url=rerun%2Bhttp%3A%2F%2Flocalhost%3A{grpc}%2Fproxy&renderer=webgl"
     shot = ARTIFACTS / "rerun-viewer.png"
     ARTIFACTS.mkdir(parents=True, exist_ok=True)
@@ -104,6 +107,6 @@ def test_recording_opens_in_the_web_viewer_with_its_views_filled(tmp_path):
                 empty = [n for n, (box, kind) in VIEWS.items() if not _filled(img, box, kind)]
             browser.close()
     finally:
-        proc.kill()
+        os.killpg(proc.pid, signal.SIGKILL)
         proc.wait(timeout=10)
     assert empty == [], f"views still empty in {shot}: {empty}"

@@ -123,22 +123,29 @@ def make_datasets(env_id: str, expert: str, early: str) -> dict[str, float]:
     return ref
 
 
+def run_settings(env_id: str, steps: int, seed: int) -> dict:
+    """The protocol's ``train_offline`` keyword arguments for ``env_id`` (labels aside)."""
+    from agents.offline import OfflineConfig
+    from pbrl_gym import PreferenceConfig
+
+    plan = PLANS[env_id]
+    return {
+        "steps": steps, "seed": seed, "segment_length": 50, "eval_episodes": 10,
+        "agent_config": OfflineConfig(hidden_sizes=plan["hidden_sizes"], lr=plan["lr"]),
+        "reward_config": PreferenceConfig(reward_hidden_sizes=(64, 64, 64)),
+    }  # fmt: skip
+
+
 def run_one(job: tuple[str, str, str, int, int, int]) -> dict:
     """One ``train_offline`` run (in a worker process)."""
     import torch
 
     torch.set_num_threads(1)
-    from agents.offline import OfflineConfig, train_offline
-    from pbrl_gym import PreferenceConfig
+    from agents.offline import train_offline
 
     env_id, dataset, algo, seed, steps, feedback = job
-    plan = PLANS[env_id]
     t0 = time.process_time()
-    out = train_offline(
-        dataset, algo=algo, feedback=feedback, steps=steps, seed=seed, segment_length=50,
-        agent_config=OfflineConfig(hidden_sizes=plan["hidden_sizes"], lr=plan["lr"]),
-        reward_config=PreferenceConfig(reward_hidden_sizes=(64, 64, 64)), eval_episodes=10,
-    )  # fmt: skip
+    out = train_offline(dataset, algo=algo, feedback=feedback, **run_settings(env_id, steps, seed))
     return {"dataset": dataset, "algo": algo, "seed": seed, "cpu_s": time.process_time() - t0,
             **out}  # fmt: skip
 

@@ -23,6 +23,7 @@ from datetime import UTC, datetime
 from pathlib import Path
 
 import numpy as np
+from bench_offline import run_settings
 
 OUT = Path(__file__).resolve().parents[1] / "docs" / "results" / "offline_reward_control.json"
 
@@ -45,9 +46,8 @@ def main() -> None:
     import agents
     import agents.offline.train as offline_train
     from agents.evaluation import evaluate
-    from agents.offline import OfflineConfig, load_minari, train_offline
+    from agents.offline import load_minari, train_offline
     from agents.offline.collect import collect
-    from pbrl_gym import PreferenceConfig
     from pbrl_gym.cli import main as cli
 
     torch.set_num_threads(1)
@@ -60,11 +60,7 @@ def main() -> None:
     collect(run / "checkpoint.pt", "bench/pendulum/medium-v0", episodes=20, noise=0.6, seed=0,
             ref_min_score=-1250.0, ref_max_score=ref_max)  # fmt: skip
     ds = load_minari("bench/pendulum/medium-v0")
-    kwargs = {
-        "steps": 3000, "seed": 0, "segment_length": 50, "eval_episodes": 10,
-        "agent_config": OfflineConfig(hidden_sizes=(64, 64), lr=1e-3),
-        "reward_config": PreferenceConfig(reward_hidden_sizes=(64, 64, 64)),
-    }  # fmt: skip
+    kwargs = run_settings("Pendulum-v1", steps=3000, seed=0)
     scores = {
         "bc": train_offline(ds, algo="bc", **kwargs)["eval/normalized_score"],
         "iql (true reward)": train_offline(ds, algo="iql", **kwargs)["eval/normalized_score"],

@@ -73,7 +73,7 @@ COLUMNS = {
 }
 
 
-def _mean_return(policy, env, episodes: int, seed: int) -> float:
+def mean_return(policy, env, episodes: int, seed: int) -> float:
     from agents.offline.collect import episode_buffer
 
     rng = np.random.default_rng(seed)
@@ -100,8 +100,8 @@ def make_datasets(env_id: str, expert: str, early: str) -> dict[str, float]:
     noise_rng = np.random.default_rng(0)
     random_pi = lambda o: noise_rng.uniform(space.low, space.high)  # noqa: E731
     ref = PLANS[env_id]["ref"] or {
-        "ref_min_score": _mean_return(random_pi, env, 10, 50_000),
-        "ref_max_score": _mean_return(policies["expert"], env, 10, 50_000),
+        "ref_min_score": mean_return(random_pi, env, 10, 50_000),
+        "ref_max_score": mean_return(policies["expert"], env, 10, 50_000),
     }
     for k, (dataset_id, plan) in enumerate(PLANS[env_id]["datasets"].items()):
         rng = np.random.default_rng(k)

@@ -23,7 +23,7 @@ from datetime import UTC, datetime
 from pathlib import Path
 
 import numpy as np
-from bench_offline import run_settings
+from bench_offline import mean_return, run_settings
 
 OUT = Path(__file__).resolve().parents[1] / "docs" / "results" / "offline_reward_control.json"
 
@@ -45,7 +45,6 @@ def main() -> None:
 
     import agents
     import agents.offline.train as offline_train
-    from agents.evaluation import evaluate
     from agents.offline import load_minari, train_offline
     from agents.offline.collect import collect
     from pbrl_gym.cli import main as cli
@@ -54,9 +53,9 @@ def main() -> None:
     run = Path(tempfile.mkdtemp()) / "sac"
     cli(["train", "--algo", "sac-true", "--env", "Pendulum-v1", "--steps", "6000", "--seed", "0",
          "--no-rerun", "--no-progress", "--eval-episodes", "5", "--out", str(run)])  # fmt: skip
-    expert = evaluate(agents.load(run / "checkpoint.pt"), gym.make("Pendulum-v1"), episodes=10,
-                      seed=50_000)  # fmt: skip
-    ref_max = float(np.mean(expert.returns_true))
+    expert = agents.load(run / "checkpoint.pt")
+    ref_max = mean_return(lambda o: expert.predict(o, deterministic=True),
+                           gym.make("Pendulum-v1"), 10, 50_000)  # fmt: skip
     collect(run / "checkpoint.pt", "bench/pendulum/medium-v0", episodes=20, noise=0.6, seed=0,
             ref_min_score=-1250.0, ref_max_score=ref_max)  # fmt: skip
     ds = load_minari("bench/pendulum/medium-v0")

@@ -74,6 +74,8 @@ COLUMNS = {
 
 
 def mean_return(policy, env, episodes: int, seed: int) -> float:
+    """Mean true return of ``policy`` (no action noise) over ``episodes`` episodes reset with
+    seeds ``seed``, ``seed + 1``, ..."""
     from agents.offline.collect import episode_buffer
 
     rng = np.random.default_rng(seed)

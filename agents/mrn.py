@@ -85,6 +85,7 @@ def virtual_critic_loss(
 def virtual_adam_step(
     params: dict[str, torch.Tensor], grads: tuple[torch.Tensor, ...], state: dict[str, Any],
     lr: float, betas: tuple[float, float] = (0.9, 0.999), eps: float = 1e-8,
+    eps_root: float = 1e-16,
 ) -> dict[str, torch.Tensor]:  # fmt: skip
     """One Adam step as a differentiable function of ``grads`` (MRN's ``MetaOptim``).
 
@@ -94,6 +95,11 @@ def virtual_adam_step(
         state: Name -> ``{"exp_avg", "exp_avg_sq", "step"}`` of the real optimiser (empty
             entries count as a first step).
         lr: Learning rate.
+        eps_root: Added to the second moment inside the square root (TorchOpt's
+            ``eps_root``). The derivative of ``sqrt(v)`` is infinite at ``v = 0``, which a
+            weight whose gradient has always been exactly zero (a dead ReLU unit) reaches;
+            times its zero gradient that is NaN, and the NaN would reach the reward model.
+            The default changes the denominator by at most ``1e-8`` (the size of ``eps``).
     """
     out = {}
     b1, b2 = betas
@@ -102,7 +108,7 @@ def virtual_adam_step(
         m = b1 * s.get("exp_avg", torch.zeros_like(p)) + (1 - b1) * g
         v = b2 * s.get("exp_avg_sq", torch.zeros_like(p)) + (1 - b2) * g * g
         t = float(s.get("step", 0)) + 1
-        out[name] = p - lr * (m / (1 - b1**t)) / ((v / (1 - b2**t)).sqrt() + eps)
+        out[name] = p - lr * (m / (1 - b1**t)) / ((v / (1 - b2**t) + eps_root).sqrt() + eps)
     return out
 
 

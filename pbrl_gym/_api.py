@@ -98,11 +98,13 @@ class PreferenceAPI:
         return self.session.pairs()
 
     def state_dict(self) -> dict[str, Any]:
-        """Everything needed to resume: reward model, pairs, counters, RNG state."""
+        """Everything needed to resume: reward model, pairs, recorded segments, counters, RNG
+        state."""
         return self.session.state_dict()
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
-        """Restore what :meth:`state_dict` returned."""
+        """Restore what :meth:`state_dict` returned (recorded segments only from an env with
+        the same number of sub-envs and buffer size)."""
         self.session.load_state_dict(state)
 
 

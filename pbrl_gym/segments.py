@@ -10,12 +10,15 @@ marked in ``absorbing`` and worth 0 true reward. Truncated episodes (time limits
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
 from pbrl_gym.errors import ConfigError, QueryError
 
 __all__ = ["SegmentBuffer", "Segments"]
+
+_STEP_ARRAYS = ("obs", "act", "true_rewards", "episode", "terminal", "global_index")
 
 
 @dataclass(frozen=True)
@@ -140,6 +143,45 @@ class SegmentBuffer:
         self._steps += k
         self.ptr[streams] = (p + 1) % self.stream_capacity
         self.size[streams] = np.minimum(self.size[streams] + 1, self.stream_capacity)
+
+    def state_dict(self) -> dict[str, Any]:
+        """The recorded steps (the filled part of each array) and the counters, for a
+        checkpoint: a resumed run queries the same segments as an uninterrupted one."""
+        n = int(self.size.max())
+        d: dict[str, Any] = {k: getattr(self, k)[:, :n].copy() for k in _STEP_ARRAYS}
+        d.update(ptr=self.ptr.copy(), size=self.size.copy(),
+                 current_episode=self._current_episode.copy(),
+                 next_episode=self._next_episode, steps=self._steps)  # fmt: skip
+        return d
+
+    def same_layout(self, d: dict[str, Any]) -> bool:
+        """Whether :meth:`state_dict` output ``d`` fits this buffer: the same number of streams
+        and feature sizes, and no more steps per stream than this buffer's capacity."""
+        n_streams, n_steps, obs_dim = d["obs"].shape
+        return (n_streams, obs_dim, d["act"].shape[2]) == (
+            self.num_streams, self.obs.shape[2], self.act.shape[2]
+        ) and n_steps <= self.stream_capacity
+
+    def load_state_dict(self, d: dict[str, Any]) -> None:
+        """Restore what :meth:`state_dict` returned into a buffer of the same layout.
+
+        Raises:
+            ConfigError: If ``d`` does not fit (see :meth:`same_layout`).
+        """
+        if not self.same_layout(d):
+            n_streams, n_steps, obs_dim = d["obs"].shape
+            raise ConfigError(
+                f"SegmentBuffer.load_state_dict: expected a buffer of {self.num_streams} "
+                f"stream(s) of at most {self.stream_capacity} steps with {self.obs.shape[2]} "
+                f"observation and {self.act.shape[2]} action features; got {n_streams} "
+                f"stream(s) of {n_steps} steps with {obs_dim} and {d['act'].shape[2]}"
+            )
+        n = d["obs"].shape[1]
+        for k in _STEP_ARRAYS:
+            getattr(self, k)[:, :n] = d[k]
+        self.ptr[:], self.size[:] = d["ptr"], d["size"]
+        self._current_episode[:] = d["current_episode"]
+        self._next_episode, self._steps = int(d["next_episode"]), int(d["steps"])
 
     def _chronological(self, stream: int) -> np.ndarray:
         """Physical positions of ``stream``'s steps, oldest first."""

@@ -400,7 +400,7 @@ class PreferenceSession:
 
     # ------------------------------------------------------------------ checkpoints
     def state_dict(self) -> dict[str, Any]:
-        """Reward model, labelled pairs, counters and RNG state."""
+        """Reward model, labelled pairs, recorded segments, counters and RNG state."""
         pairs = self.pairs()
         return {
             "reward_model": self.reward_model.state_dict(),
@@ -410,10 +410,15 @@ class PreferenceSession:
             "since_feedback": self._since_feedback,
             "rng": self.rng.bit_generator.state,
             "terminal_rng": self._terminal_rng.bit_generator.state,
+            "segments": self.segments.state_dict(),
         }
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
-        """Restore what :meth:`state_dict` returned (pairs replace the current ones)."""
+        """Restore what :meth:`state_dict` returned (pairs replace the current ones).
+
+        The recorded segments are restored when the saved env had the same number of sub-envs
+        and buffer size; otherwise (a single env's state loaded into a vector env, say) this
+        env keeps its own, and the reward model, labels and counters move over."""
         self.reward_model.load_state_dict(state["reward_model"])
         pairs = PairBatch(**state["pairs"])
         self._pairs = [pairs] if len(pairs) else []
@@ -422,6 +427,15 @@ class PreferenceSession:
         self._since_feedback = int(state["since_feedback"])
         self.rng.bit_generator.state = state["rng"]
         self._terminal_rng.bit_generator.state = state["terminal_rng"]
+        saved = state.get("segments")
+        if saved is None:  # a checkpoint written before segments were saved
+            warnings.warn(
+                f"{self.who}.load_state_dict: the checkpoint holds no recorded segments; queries "
+                "draw only from the steps recorded after loading it",
+                stacklevel=2,
+            )
+        elif self.segments.same_layout(saved):
+            self.segments.load_state_dict(saved)
 
 
 def _repeated(ids0: np.ndarray, ids1: np.ndarray) -> np.ndarray:

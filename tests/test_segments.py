@@ -65,3 +65,23 @@ def test_errors():
         buf.sample(1, np.random.default_rng(0))
     with pytest.raises(ConfigError, match="fewer than segment_length"):
         SegmentBuffer(2, 1, segment_length=50, capacity=64, num_streams=2)
+
+
+@pytest.mark.parametrize("episodes", [[(6, False), (3, True)], [(10, False)] * 4])  # 40 > 30
+def test_state_dict_round_trip_draws_the_same_segments_and_continues_alike(episodes):
+    buf = SegmentBuffer(2, 1, segment_length=4, capacity=30)
+    fill(buf, episodes)
+    back = SegmentBuffer(2, 1, segment_length=4, capacity=30)
+    back.load_state_dict(buf.state_dict())
+    assert back.num_valid_starts() == buf.num_valid_starts() and len(back) == len(buf)
+    for b in (buf, back):
+        b.end_episode(0)
+        for t in range(5):
+            b.add(0, np.array([9, t], np.float32), np.zeros(1), 2.0, False)
+    one, two = (b.sample(50, np.random.default_rng(3)) for b in (buf, back))
+    for field in ("obs", "act", "absorbing", "true_rewards", "ids"):
+        np.testing.assert_array_equal(getattr(one, field), getattr(two, field))
+    other = SegmentBuffer(3, 1, segment_length=4, capacity=30)
+    assert back.same_layout(buf.state_dict()) and not other.same_layout(buf.state_dict())
+    with pytest.raises(ConfigError, match="expected a buffer of 1 stream"):
+        other.load_state_dict(buf.state_dict())

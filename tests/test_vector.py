@@ -36,6 +36,9 @@ def test_vector_rewards_equal_single_env_rewards(mode):
     singles = [PreferenceEnv(gym.make("Pendulum-v1"), segment_length=5, seed=0) for _ in range(n)]
     for s in singles:
         s.load_state_dict(state)
+    # each single env takes the trained env's 50 recorded steps; the vector env keeps its own
+    loaded = [len(s.session.segments) for s in singles]
+    assert loaded == [50] * n and len(venv.session.segments) == 0
     rng = np.random.default_rng(0)
     venv.reset(seed=list(range(n)))
     for i, s in enumerate(singles):
@@ -56,7 +59,8 @@ def test_vector_rewards_equal_single_env_rewards(mode):
                 s.reset()
         done = np.logical_or(tv, trv)
         skip = done & ~skip if mode == AutoresetMode.NEXT_STEP else np.zeros(n, bool)
-    assert len(venv.session.segments) == sum(len(s.session.segments) for s in singles)
+    recorded = sum(len(s.session.segments) for s in singles) - sum(loaded)
+    assert len(venv.session.segments) == recorded
 
 
 def test_vector_segments_stay_within_one_sub_env():

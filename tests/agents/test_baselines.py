@@ -53,6 +53,18 @@ def test_virtual_adam_step_matches_torch_adam():
     torch.testing.assert_close(expected, p.detach())
 
 
+@pytest.mark.parametrize("history", [False, True])
+def test_virtual_adam_step_meta_gradient_is_finite_at_a_zero_gradient(history):
+    # a weight whose gradient is, and always was, exactly zero (a dead ReLU unit)
+    x = torch.tensor([1.0, 2.0], requires_grad=True)
+    grads = (x * torch.tensor([0.0, 1.0]),)
+    state = {"p": {"exp_avg": torch.tensor([0.0, 0.3]), "exp_avg_sq": torch.tensor([0.0, 0.2]),
+                   "step": torch.tensor(50.0)}} if history else {}  # fmt: skip
+    out = virtual_adam_step({"p": torch.zeros(2)}, grads, state, lr=1e-3)["p"]
+    out.sum().backward()
+    assert torch.isfinite(x.grad).all(), x.grad
+
+
 def _mrn(outer_weight):
     cfg = MRN.default_config().scaled((32,), 32, **SCHEDULE)
     agent = MRN(pref_env(), cfg, seed=0, mrn=MRNConfig(outer_weight=outer_weight, every=10**6))

@@ -195,6 +195,17 @@ def test_checkpoint_resume_matches_uninterrupted_run(tmp_path):
     assert resumed.num_steps == 260
 
 
+def test_resume_at_the_first_round_queries_the_segments_recorded_before_the_checkpoint(tmp_path):
+    straight = PEBBLE(_env(), _cfg(PEBBLE), seed=0).learn(101)
+    first = PEBBLE(_env(), _cfg(PEBBLE), seed=0).learn(100)  # the first round is due at step 100
+    first.save(tmp_path / "ckpt.pt")
+    resumed = agents.load(tmp_path / "ckpt.pt", env=_env()).learn(101)
+    assert resumed.pref_env.num_queries == straight.pref_env.num_queries == 10
+    a, b = straight.pref_env.session.pairs(), resumed.pref_env.session.pairs()
+    np.testing.assert_array_equal(a.obs0, b.obs0)
+    np.testing.assert_array_equal(a.labels, b.labels)
+
+
 def test_load_without_env_uses_env_spec(tmp_path):
     from agents.common.envs import make_env
 

@@ -158,9 +158,8 @@ class SegmentBuffer:
         """Whether :meth:`state_dict` output ``d`` fits this buffer: the same number of streams
         and feature sizes, and no more steps per stream than this buffer's capacity."""
         n_streams, n_steps, obs_dim = d["obs"].shape
-        return (n_streams, obs_dim, d["act"].shape[2]) == (
-            self.num_streams, self.obs.shape[2], self.act.shape[2]
-        ) and n_steps <= self.stream_capacity
+        here = (self.num_streams, self.obs.shape[2], self.act.shape[2])
+        return (n_streams, obs_dim, d["act"].shape[2]) == here and n_steps <= self.stream_capacity
 
     def load_state_dict(self, d: dict[str, Any]) -> None:
         """Restore what :meth:`state_dict` returned into a buffer of the same layout.

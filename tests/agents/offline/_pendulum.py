@@ -34,17 +34,26 @@ def damp(obs: np.ndarray) -> np.ndarray:
     return np.array([-2.0 * np.sign(float(obs[2]))], np.float32)
 
 
-def make_dataset(dataset_id: str, episodes: int, noise: float, seed: int):
-    """``episodes`` episodes of each policy with action noise ``noise``, as one Minari dataset."""
+def uniform(seed: int):
+    """A uniformly random policy (about -1250 per episode) with its own generator."""
+    rng = np.random.default_rng(seed)
+    return lambda obs: rng.uniform(-2.0, 2.0, 1).astype(np.float32)
+
+
+def make_dataset(dataset_id: str, episodes: int, noise: float, seed: int, other: str = "damp"):
+    """``episodes`` swing-up episodes with action noise ``noise`` and ``episodes`` of ``other``:
+    ``"damp"`` (with the same noise) or ``"random"`` (uniform actions), as one Minari dataset."""
     import minari
 
     env = gym.make("Pendulum-v1")
     rng = np.random.default_rng(seed)
-    runs = [(policy, seed + 1000 * k + i) for k, policy in enumerate((swing_up, damp))
-            for i in range(episodes)]  # fmt: skip
-    buffers = [episode_buffer(p, env, noise, rng, s, i) for i, (p, s) in enumerate(runs)]
+    runs = [(swing_up, noise, seed + i) for i in range(episodes)]
+    for i in range(episodes):
+        s = seed + 1000 + i
+        runs.append((damp, noise, s) if other == "damp" else (uniform(s), 0.0, s))
+    buffers = [episode_buffer(p, env, nz, rng, s, i) for i, (p, nz, s) in enumerate(runs)]
     return minari.create_dataset_from_buffers(
         dataset_id, buffers, env=env.spec, ref_min_score=REF_MIN, ref_max_score=REF_MAX,
-        algorithm_name="swing-up and damping controllers", author="pbrl-gym tests",
+        algorithm_name=f"swing-up and {other} controllers", author="pbrl-gym tests",
         author_email="none", code_permalink="none", description="tests",
     )  # fmt: skip

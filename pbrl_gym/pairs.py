@@ -24,12 +24,19 @@ Example:
 from __future__ import annotations
 
 import dataclasses
+import math
 import uuid
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
-__all__ = ["PairBatch", "new_pair_ids", "step_features"]
+from pbrl_gym.errors import FeedbackError
+
+__all__ = ["LABELS", "PairBatch", "check_labels", "new_pair_ids", "step_features"]
+
+LABELS = (0.0, 0.5, 1.0)
+"""The label values: first segment preferred, indifferent, second preferred (NaN: skipped)."""
 
 
 def new_pair_ids(n: int) -> np.ndarray:
@@ -176,3 +183,24 @@ class PairBatch:
             step_features(self.obs0, self.act0, self.absorbing0),
             step_features(self.obs1, self.act1, self.absorbing1),
         )
+
+
+def check_labels(labels: Any, n: int, who: str) -> np.ndarray:
+    """``labels`` as an ``(n,)`` float64 array of 0.0 / 0.5 / 1.0 / NaN, or a FeedbackError."""
+    flat = np.asarray(labels, dtype=object).reshape(-1)
+    if flat.shape[0] != n:
+        raise FeedbackError(
+            f"{who}.give_feedback got {flat.shape[0]} labels for a batch of {n} pairs; give "
+            "one label per pair (NaN to skip)"
+        )
+    out = np.empty(n, np.float64)
+    for i, v in enumerate(flat):
+        ok = isinstance(v, int | float | np.integer | np.floating) and not isinstance(v, bool)
+        if ok and (math.isnan(float(v)) or float(v) in LABELS):
+            out[i] = float(v)
+            continue
+        raise FeedbackError(
+            f"{who}.give_feedback: label at index {i} is {v!r}; expected 0.0 (first segment "
+            "preferred), 1.0 (second), 0.5 (indifferent) or NaN (skip)"
+        )
+    return out

@@ -30,6 +30,7 @@ __all__ = [
     "disagreement_score",
     "entropy_score",
     "pick_candidates",
+    "repeated_pairs",
 ]
 
 
@@ -91,3 +92,12 @@ def check_sampler(name: str) -> str:
     if name not in SAMPLERS:
         raise ConfigError(f"sampler must be one of {sorted(SAMPLERS)}; got {name!r}")
     return name
+
+
+def repeated_pairs(ids0: np.ndarray, ids1: np.ndarray) -> np.ndarray:
+    """``(m,)`` True where a candidate pairs a segment with itself or repeats an earlier pair."""
+    key = np.stack((np.minimum(ids0, ids1), np.maximum(ids0, ids1)), axis=1)
+    _, first = np.unique(key, axis=0, return_index=True)
+    out = np.ones(len(ids0), bool)
+    out[first] = False
+    return out | (ids0 == ids1)

@@ -20,7 +20,7 @@ from gymnasium import spaces
 
 from pbrl_gym.config import PreferenceConfig
 from pbrl_gym.errors import ConfigError, FeedbackError, QueryError, SpaceError
-from pbrl_gym.pairs import PairBatch, step_features
+from pbrl_gym.pairs import PairBatch, check_labels, step_features
 from pbrl_gym.reward_model import RewardModel
 from pbrl_gym.sampling import (
     RECENT_FIRST,
@@ -28,6 +28,7 @@ from pbrl_gym.sampling import (
     UNIFORM_SHARE,
     check_sampler,
     pick_candidates,
+    repeated_pairs,
 )
 from pbrl_gym.segments import SegmentBuffer, Segments
 from pbrl_gym.spaces import FeatureEncoder, check_supported, space_signature
@@ -41,7 +42,6 @@ DEFAULT_RECENT_STEPS = 5000
 """Window of the ``"recent"`` sampler's first segments without an automatic feedback schedule
 (with one, the window is ``feedback_every``)."""
 
-_LABELS = (0.0, 0.5, 1.0)
 _EPISODES_BEFORE_FIT_WARNING = 5
 MAX_PAIRS_PER_QUERY = 10_000
 """Largest ``n`` of one :meth:`PreferenceSession.query` call."""
@@ -245,7 +245,7 @@ class PreferenceSession:
             x1 = step_features(seg1.obs, seg1.act, seg1.absorbing)
             scores = score(self.reward_model.pair_probabilities(x0, x1))
         # A segment compared with itself, or a pair drawn twice, teaches nothing: rank last.
-        scores = np.where(_repeated(seg0.ids, seg1.ids), -np.inf, scores)
+        scores = np.where(repeated_pairs(seg0.ids, seg1.ids), -np.inf, scores)
         top = pick_candidates(scores, n, n_random=int(n * UNIFORM_SHARE[name]))
         seg1, top1 = self._with_a_terminal_segment(seg0, seg1, top)
         return PairBatch.new(
@@ -300,7 +300,7 @@ class PreferenceSession:
                 f"{self.who}.give_feedback: this batch was drawn by {why}; label batches "
                 "returned by this wrapper's query()"
             )
-        lab = _check_labels(labels, len(batch), self.who)
+        lab = check_labels(labels, len(batch), self.who)
         done = [i for i in batch.ids.tolist() if i in self._asked]
         if done:
             raise FeedbackError(f"{self.who}.give_feedback: this batch has already been labelled")
@@ -436,33 +436,3 @@ class PreferenceSession:
             )
         elif self.segments.same_layout(saved):
             self.segments.load_state_dict(saved)
-
-
-def _repeated(ids0: np.ndarray, ids1: np.ndarray) -> np.ndarray:
-    """``(m,)`` True where a candidate pairs a segment with itself or repeats an earlier pair."""
-    key = np.stack((np.minimum(ids0, ids1), np.maximum(ids0, ids1)), axis=1)
-    _, first = np.unique(key, axis=0, return_index=True)
-    out = np.ones(len(ids0), bool)
-    out[first] = False
-    return out | (ids0 == ids1)
-
-
-def _check_labels(labels: Any, n: int, who: str) -> np.ndarray:
-    """``labels`` as an ``(n,)`` float64 array of 0.0 / 0.5 / 1.0 / NaN, or a FeedbackError."""
-    flat = np.asarray(labels, dtype=object).reshape(-1)
-    if flat.shape[0] != n:
-        raise FeedbackError(
-            f"{who}.give_feedback got {flat.shape[0]} labels for a batch of {n} pairs; give "
-            "one label per pair (NaN to skip)"
-        )
-    out = np.empty(n, np.float64)
-    for i, v in enumerate(flat):
-        ok = isinstance(v, int | float | np.integer | np.floating) and not isinstance(v, bool)
-        if ok and (math.isnan(float(v)) or float(v) in _LABELS):
-            out[i] = float(v)
-            continue
-        raise FeedbackError(
-            f"{who}.give_feedback: label at index {i} is {v!r}; expected 0.0 (first segment "
-            "preferred), 1.0 (second), 0.5 (indifferent) or NaN (skip)"
-        )
-    return out

@@ -397,9 +397,24 @@ class RewardModel:
 
     def step_on(self, loss: torch.Tensor) -> None:
         """One optimiser step of the ensemble on an external differentiable ``loss`` (e.g.
-        built from :meth:`differentiable_reward`), then the inference cache is refreshed."""
+        built from :meth:`differentiable_reward`), then the inference cache is refreshed.
+
+        Raises:
+            FloatingPointError: If the loss or its gradient holds NaN or inf; the weights are
+                left unchanged (a step would turn every learned reward into NaN).
+        """
         self.optimizer.zero_grad(set_to_none=True)
         loss.backward()
+        grads = [p.grad for p in self.net.parameters() if p.grad is not None]
+        norms = torch.stack(torch._foreach_norm(grads)) if grads else torch.zeros(1)
+        if not (torch.isfinite(loss).all() and torch.isfinite(norms).all()):
+            self.optimizer.zero_grad(set_to_none=True)
+            raise FloatingPointError(
+                f"RewardModel.step_on: expected a finite loss and gradient; got loss "
+                f"{float(loss.detach().sum())} and non-finite gradients in "
+                f"{int((~torch.isfinite(norms)).sum())} of {len(grads)} weight tensors. The "
+                "reward model is left unchanged."
+            )
         self.optimizer.step()
         self.num_updates += 1
         self._refresh_cache()

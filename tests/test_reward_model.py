@@ -298,3 +298,15 @@ def test_training_works_inside_a_no_grad_block():
     with torch.no_grad():  # e.g. an RL library's rollout, during which step() trains the model
         info = model.train(pair)
     assert math.isfinite(info["loss"])
+
+
+def test_step_on_refuses_a_non_finite_gradient_and_keeps_the_weights():
+    model = RewardModel(ENC, PreferenceConfig(ensemble_size=2, reward_hidden_sizes=(8,)), seed=0)
+    x = torch.ones(4, ENC.obs_dim + ENC.act_dim + 1)
+    x[:, -1] = 0.0
+    before = [p.detach().clone() for p in model.net.parameters()]
+    with pytest.raises(FloatingPointError, match="expected a finite loss and gradient"):
+        model.step_on(model.differentiable_reward(x).sum() * float("nan"))
+    assert all(torch.equal(a, b) for a, b in zip(before, model.net.parameters(), strict=True))
+    model.step_on(model.differentiable_reward(x).sum())
+    assert not all(torch.equal(a, b) for a, b in zip(before, model.net.parameters(), strict=True))

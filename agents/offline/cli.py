@@ -1,7 +1,8 @@
 """``pbrl-gym train-offline`` and ``pbrl-gym collect``: argument parsing and the two commands.
 
 The flags of :class:`~agents.offline.agent.OfflineConfig`'s scalar fields (and STAR's ``beta``
-and ``eta``) are generated from the dataclass, with its field docstrings as help text.
+and ``eta``) and of the reward model's :class:`~pbrl_gym.PreferenceConfig` fields
+(:data:`REWARD_FIELDS`) are generated from the dataclasses, with their field docstrings as help.
 
 Example:
     >>> import argparse
@@ -21,10 +22,20 @@ import typing
 
 from agents.conservative import STARConfig
 from agents.offline.agent import OfflineConfig
+from pbrl_gym.config import PreferenceConfig
+from pbrl_gym.errors import ConfigError
 
-__all__ = ["add_train_arguments", "run_train", "add_collect_arguments", "run_collect"]
+__all__ = [
+    "REWARD_FIELDS", "add_train_arguments", "run_train", "add_collect_arguments", "run_collect",
+]  # fmt: skip
 
 _STAR_FIELDS = ("beta", "eta")
+REWARD_FIELDS = (
+    "ensemble_size", "reward_hidden_sizes", "margin", "reward_lr", "reward_batch_size",
+    "reward_updates", "early_stop_accuracy", "normalize_inputs", "action_inputs",
+)  # fmt: skip
+"""The :class:`~pbrl_gym.PreferenceConfig` fields that ``train-offline`` takes as flags (those
+of the reward ensemble; unset ones keep PreferenceConfig's defaults)."""
 
 
 def _config_fields(cls: type) -> list[tuple[dataclasses.Field, type]]:
@@ -37,7 +48,7 @@ def _config_fields(cls: type) -> list[tuple[dataclasses.Field, type]]:
 def add_train_arguments(parser: argparse.ArgumentParser) -> None:
     """Flags of ``train-offline`` (see :func:`agents.offline.train.train_offline`)."""
     from agents.offline.train import ALGOS
-    from pbrl_gym.cli import _field_docs
+    from pbrl_gym.cli import _add_dataclass_arguments, _field_docs
 
     parser.add_argument(
         "--dataset",
@@ -91,6 +102,35 @@ def add_train_arguments(parser: argparse.ArgumentParser) -> None:
         default = getattr(STARConfig(), name)
         parser.add_argument(f"--{name}", type=float, default=default,
                             help=star_docs.get(name, "") + " (%(default)s)")  # fmt: skip
+    group = parser.add_argument_group("reward model settings (pbrl_gym.PreferenceConfig; star, mr)")
+    skip = tuple(n for n in PreferenceConfig.field_names() if n not in REWARD_FIELDS)
+    _add_dataclass_arguments(group, PreferenceConfig, skip=skip, unset_defaults=True)
+
+
+def reward_config(args: argparse.Namespace) -> PreferenceConfig | None:
+    """The reward model settings given as flags, or None when none was.
+
+    Raises:
+        ConfigError: A reward flag with an algorithm that trains no reward model, or
+            ``--margin`` with ``mr`` (margin 0 by definition).
+    """
+    given = {n: getattr(args, n) for n in REWARD_FIELDS if getattr(args, n) is not None}
+    if not given:
+        return None
+    flags = ", ".join("--" + n.replace("_", "-") for n in given)
+    if args.algo not in ("star", "mr"):
+        raise ConfigError(
+            f"train-offline --algo {args.algo}: {flags} set the reward model, which only star "
+            "and mr train; expected no reward flags for it"
+        )
+    if args.algo == "mr" and "margin" in given:
+        raise ConfigError(
+            f"train-offline --algo mr --margin {given['margin']}: mr is IQL on a plain "
+            "Bradley-Terry reward (margin 0); use --algo star for another margin"
+        )
+    if "reward_hidden_sizes" in given:
+        given["reward_hidden_sizes"] = tuple(given["reward_hidden_sizes"])
+    return PreferenceConfig(**given)
 
 
 def run_train(args: argparse.Namespace) -> int:
@@ -100,11 +140,12 @@ def run_train(args: argparse.Namespace) -> int:
     values = {f.name: getattr(args, f.name) for f, _ in _config_fields(OfflineConfig)}
     star = dataclasses.replace(STARConfig(), **{n: getattr(args, n) for n in _STAR_FIELDS})
     cfg = OfflineConfig(star=star, **values)
+    rcfg = reward_config(args)
     out = args.out or f"runs/offline-{args.algo}-{args.dataset.replace('/', '_')}-s{args.seed}"
     summary = train_offline(
         args.dataset, algo=args.algo, labels=args.labels, feedback=args.feedback,
         steps=args.steps, seed=args.seed, out=out, segment_length=args.segment_length,
-        agent_config=cfg, eval_episodes=args.eval_episodes,
+        agent_config=cfg, reward_config=rcfg, eval_episodes=args.eval_episodes,
     )  # fmt: skip
     print("final evaluation (true reward):\n  " + "\n  ".join(
         f"{k} = {v:.4g}" for k, v in summary.items()))  # fmt: skip

@@ -70,6 +70,27 @@ def test_cli_train_offline_and_its_errors(pendulum_id, tmp_path, capsys):
     assert rc == 2 and "no local Minari dataset" in capsys.readouterr().err
 
 
+def test_cli_reward_flags_reach_the_reward_model_and_are_refused_where_unused(
+    pendulum_id, tmp_path, capsys
+):
+    rc = main(["train-offline", "--dataset", pendulum_id, "--algo", "star", "--steps", "2",
+               "--feedback", "8", "--segment-length", "50", "--batch-size", "16",
+               "--eval-episodes", "0", "--margin", "0.0",
+               "--ensemble-size", "2", "--reward-hidden-sizes", "16", "8",
+               "--reward-updates", "3", "--out", str(tmp_path / "r")])  # fmt: skip
+    assert rc == 0, capsys.readouterr().err
+    reward = json.loads((tmp_path / "r" / "config.json").read_text())["reward_config"]
+    assert (reward["margin"], reward["ensemble_size"], reward["reward_updates"]) == (0.0, 2, 3)
+    assert reward["reward_hidden_sizes"] == [16, 8] and reward["reward_lr"] == 3e-4
+    capsys.readouterr()
+    rc = main(["train-offline", "--dataset", pendulum_id, "--algo", "iql", "--margin", "0.1",
+               "--out", str(tmp_path / "x")])  # fmt: skip
+    assert rc == 2 and "--margin set the reward model, which only star" in capsys.readouterr().err
+    rc = main(["train-offline", "--dataset", pendulum_id, "--algo", "mr", "--margin", "0.1",
+               "--out", str(tmp_path / "y")])  # fmt: skip
+    assert rc == 2 and "plain Bradley-Terry reward (margin 0)" in capsys.readouterr().err
+
+
 def test_cli_collect_writes_a_minari_dataset_from_a_trained_agent(minari_root, tmp_path, capsys):
     run = tmp_path / "sac"
     assert main(["train", "--algo", "sac-true", "--env", "Pendulum-v1", "--steps", "20",

@@ -149,17 +149,20 @@ class SegmentBuffer:
         checkpoint: a resumed run queries the same segments as an uninterrupted one."""
         n = int(self.size.max())
         d: dict[str, Any] = {k: getattr(self, k)[:, :n].copy() for k in _STEP_ARRAYS}
-        d.update(ptr=self.ptr.copy(), size=self.size.copy(),
+        d.update(ptr=self.ptr.copy(), size=self.size.copy(), stream_capacity=self.stream_capacity,
                  current_episode=self._current_episode.copy(),
                  next_episode=self._next_episode, steps=self._steps)  # fmt: skip
         return d
 
     def same_layout(self, d: dict[str, Any]) -> bool:
-        """Whether :meth:`state_dict` output ``d`` fits this buffer: the same number of streams
-        and feature sizes, and no more steps per stream than this buffer's capacity."""
-        n_streams, n_steps, obs_dim = d["obs"].shape
-        here = (self.num_streams, self.obs.shape[2], self.act.shape[2])
-        return (n_streams, obs_dim, d["act"].shape[2]) == here and n_steps <= self.stream_capacity
+        """Whether :meth:`state_dict` output ``d`` fits this buffer: the same number of streams,
+        steps per stream and feature sizes."""
+        return self._layout(d) == self._layout(None)
+
+    def _layout(self, d: dict[str, Any] | None) -> tuple[int, int, int, int]:
+        if d is None:
+            return self.num_streams, self.stream_capacity, self.obs.shape[2], self.act.shape[2]
+        return d["obs"].shape[0], int(d["stream_capacity"]), d["obs"].shape[2], d["act"].shape[2]
 
     def load_state_dict(self, d: dict[str, Any]) -> None:
         """Restore what :meth:`state_dict` returned into a buffer of the same layout.
@@ -168,12 +171,10 @@ class SegmentBuffer:
             ConfigError: If ``d`` does not fit (see :meth:`same_layout`).
         """
         if not self.same_layout(d):
-            n_streams, n_steps, obs_dim = d["obs"].shape
             raise ConfigError(
-                f"SegmentBuffer.load_state_dict: expected a buffer of {self.num_streams} "
-                f"stream(s) of at most {self.stream_capacity} steps with {self.obs.shape[2]} "
-                f"observation and {self.act.shape[2]} action features; got {n_streams} "
-                f"stream(s) of {n_steps} steps with {obs_dim} and {d['act'].shape[2]}"
+                "SegmentBuffer.load_state_dict: expected a buffer of (streams, steps per stream, "
+                f"observation features, action features) = {self._layout(None)}; got "
+                f"{self._layout(d)}"
             )
         n = d["obs"].shape[1]
         for k in _STEP_ARRAYS:

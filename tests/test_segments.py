@@ -81,7 +81,10 @@ def test_state_dict_round_trip_draws_the_same_segments_and_continues_alike(episo
     one, two = (b.sample(50, np.random.default_rng(3)) for b in (buf, back))
     for field in ("obs", "act", "absorbing", "true_rewards", "ids"):
         np.testing.assert_array_equal(getattr(one, field), getattr(two, field))
-    other = SegmentBuffer(3, 1, segment_length=4, capacity=30)
-    assert back.same_layout(buf.state_dict()) and not other.same_layout(buf.state_dict())
-    with pytest.raises(ConfigError, match="expected a buffer of 1 stream"):
-        other.load_state_dict(buf.state_dict())
+    assert back.same_layout(buf.state_dict())
+    wider = SegmentBuffer(3, 1, segment_length=4, capacity=30)  # another feature size
+    longer = SegmentBuffer(2, 1, segment_length=4, capacity=40)  # more steps per stream
+    for other in (wider, longer):
+        assert not other.same_layout(buf.state_dict())
+        with pytest.raises(ConfigError, match=r"= \(1, \d+, \d, 1\); got \(1, 30, 2, 1\)"):
+            other.load_state_dict(buf.state_dict())

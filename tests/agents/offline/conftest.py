@@ -1,13 +1,10 @@
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
 import pytest
 
-sys.path.insert(0, str(Path(__file__).parent))
-
-from _pendulum import make_dataset  # noqa: E402
+from benchmarks.pendulum_datasets import make_dataset
 
 
 @pytest.fixture(scope="session")

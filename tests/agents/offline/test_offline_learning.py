@@ -3,6 +3,7 @@ from __future__ import annotations
 import pytest
 
 from agents.offline import OfflineConfig, load_minari, train_offline
+from benchmarks.pendulum_datasets import make_dataset
 from pbrl_gym import PreferenceConfig
 
 KWARGS = {
@@ -21,8 +22,6 @@ def swing_up_or_random(minari_root):
     across transitions (a reward without information) 54: an extraction that does not follow
     the reward stays near behaviour cloning.
     """
-    from _pendulum import make_dataset
-
     make_dataset("test/pendulum/swing-up-or-random-v0", 10, 0.3, seed=0, other="random")
     ds = load_minari("test/pendulum/swing-up-or-random-v0")
     return ds, train_offline(ds, algo="bc", **KWARGS)["eval/normalized_score"]

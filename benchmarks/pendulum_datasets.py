@@ -1,10 +1,12 @@
-"""Small real Pendulum-v1 Minari datasets for the offline tests.
+"""Pendulum-v1 Minari datasets of scripted controllers, for the offline tests and
+``benchmarks/bench_offline_mixture.py``.
 
-Two behaviour policies (Pendulum's dynamics: theta'' = 15 sin(theta) + 3 u, |u| <= 2):
+Three behaviour policies (Pendulum's dynamics: theta'' = 15 sin(theta) + 3 u, |u| <= 2):
 ``swing_up`` pumps energy until near upright, then balances with PD control (about -150 per
-episode); ``damp`` brakes the pendulum so that it stays hanging (about -1000 to -1200). A
-dataset mixes noisy episodes of both, so its mean action in the hanging states is no good:
-behaviour cloning fails where reward-weighted policy extraction succeeds.
+episode); ``damp`` brakes the pendulum so that it stays hanging (about -1350 to -1900 with
+action noise 0.3, below a random policy); ``uniform`` acts at random (about -1250). A dataset
+mixes noisy swing-up episodes with one of the others, so its mean action in the hanging states
+is no good: behaviour cloning fails where reward-weighted policy extraction succeeds.
 """
 
 from __future__ import annotations

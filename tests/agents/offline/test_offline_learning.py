@@ -39,7 +39,9 @@ def test_offline_star_from_scripted_labels_beats_behaviour_cloning(swing_up_or_r
     weighting that does not work leaves it at behaviour cloning's level or below.
 
     Measured on seeds 0, 2, 3, 4: 83.0, 93.7, 94.7, 90.3 against behaviour cloning's 62.4,
-    48.6, 63.1, 48.3.
+    48.6, 63.1, 48.3. The spread over seeds is wide: on the seeds of the benchmark protocol
+    (``benchmarks/protocols/offline_table2_mixture.md``) the same settings gave 49.7, 99.3 and
+    68.2 against 58.4, 62.4 and 51.0, so the thresholds hold on 5 of the 7 seeds measured.
     """
     ds, bc = swing_up_or_random
     star = _star(ds, margin=0.0)

@@ -191,11 +191,9 @@ class MRN(PEBBLE):
         q1 = functional_call(critic, virtual, first_step(pairs.obs1, pairs.act1))
         labels = torch.as_tensor(pairs.labels[keep], dtype=torch.float32, device=self.device)
         outer = self.mrn.outer_weight * preference_q_loss(q0, q1, labels)
-        model.step_on(outer)
-        norm = torch.sqrt(sum((p.grad.pow(2).sum() for p in model.net.parameters()
-                               if p.grad is not None), torch.tensor(0.0)))  # fmt: skip
+        norm = model.step_on(outer)
         self.meta_updates += 1
-        return {"meta_outer_loss": float(outer.detach()), "meta_reward_grad_norm": float(norm)}
+        return {"meta_outer_loss": float(outer.detach()), "meta_reward_grad_norm": norm}
 
     def _update(self) -> None:
         due = (

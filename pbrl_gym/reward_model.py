@@ -395,9 +395,12 @@ class RewardModel:
         absorbing[0, -1] = 1.0
         return (self._forward(x) - self._forward(absorbing)).mean(0)
 
-    def step_on(self, loss: torch.Tensor) -> None:
+    def step_on(self, loss: torch.Tensor) -> float:
         """One optimiser step of the ensemble on an external differentiable ``loss`` (e.g.
         built from :meth:`differentiable_reward`), then the inference cache is refreshed.
+
+        Returns:
+            The norm of ``loss``'s gradient over all the ensemble's weights.
 
         Raises:
             FloatingPointError: If the loss or its gradient holds NaN or inf; the weights are
@@ -418,6 +421,7 @@ class RewardModel:
         self.optimizer.step()
         self.num_updates += 1
         self._refresh_cache()
+        return float(torch.linalg.vector_norm(norms))
 
     @torch.no_grad()
     def pair_probabilities(self, x0: np.ndarray, x1: np.ndarray) -> np.ndarray:

@@ -308,5 +308,5 @@ def test_step_on_refuses_a_non_finite_gradient_and_keeps_the_weights():
     with pytest.raises(FloatingPointError, match="expected a finite loss and gradient"):
         model.step_on(model.differentiable_reward(x).sum() * float("nan"))
     assert all(torch.equal(a, b) for a, b in zip(before, model.net.parameters(), strict=True))
-    model.step_on(model.differentiable_reward(x).sum())
+    assert model.step_on(model.differentiable_reward(x).sum()) > 0.0
     assert not all(torch.equal(a, b) for a, b in zip(before, model.net.parameters(), strict=True))

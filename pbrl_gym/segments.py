@@ -157,12 +157,11 @@ class SegmentBuffer:
     def same_layout(self, d: dict[str, Any]) -> bool:
         """Whether :meth:`state_dict` output ``d`` fits this buffer: the same number of streams,
         steps per stream and feature sizes."""
-        return self._layout(d) == self._layout(None)
+        return _saved_layout(d) == self._layout()
 
-    def _layout(self, d: dict[str, Any] | None) -> tuple[int, int, int, int]:
-        if d is None:
-            return self.num_streams, self.stream_capacity, self.obs.shape[2], self.act.shape[2]
-        return d["obs"].shape[0], int(d["stream_capacity"]), d["obs"].shape[2], d["act"].shape[2]
+    def _layout(self) -> tuple[int, int, int, int]:
+        """``(streams, steps per stream, observation features, action features)``."""
+        return self.num_streams, self.stream_capacity, self.obs.shape[2], self.act.shape[2]
 
     def load_state_dict(self, d: dict[str, Any]) -> None:
         """Restore what :meth:`state_dict` returned into a buffer of the same layout.
@@ -173,8 +172,8 @@ class SegmentBuffer:
         if not self.same_layout(d):
             raise ConfigError(
                 "SegmentBuffer.load_state_dict: expected a buffer of (streams, steps per stream, "
-                f"observation features, action features) = {self._layout(None)}; got "
-                f"{self._layout(d)}"
+                f"observation features, action features) = {self._layout()}; got "
+                f"{_saved_layout(d)}"
             )
         n = d["obs"].shape[1]
         for k in _STEP_ARRAYS:
@@ -288,3 +287,8 @@ class SegmentBuffer:
             true_rewards=rew.astype(np.float32),
             ids=ids.astype(np.int64),
         )
+
+
+def _saved_layout(d: dict[str, Any]) -> tuple[int, int, int, int]:
+    """:meth:`SegmentBuffer._layout` of a buffer saved by :meth:`SegmentBuffer.state_dict`."""
+    return d["obs"].shape[0], int(d["stream_capacity"]), d["obs"].shape[2], d["act"].shape[2]

@@ -31,6 +31,7 @@ Usage:
 from __future__ import annotations
 
 import argparse
+import contextlib
 import csv
 import json
 import os
@@ -136,6 +137,20 @@ def run_settings(env_id: str, steps: int, seed: int) -> dict:
         "agent_config": OfflineConfig(hidden_sizes=plan["hidden_sizes"], lr=plan["lr"]),
         "reward_config": PreferenceConfig(reward_hidden_sizes=(64, 64, 64)),
     }  # fmt: skip
+
+
+@contextlib.contextmanager
+def spoiled_rewards(spoil):
+    """Within the block, ``train_offline`` hands IQL ``spoil(rewards)`` instead of the rewards
+    relabelled by the learned model (a control for how much the reward decides)."""
+    import agents.offline.train as offline_train
+
+    relabel = offline_train.relabel
+    offline_train.relabel = lambda d, m: spoil(relabel(d, m))
+    try:
+        yield
+    finally:
+        offline_train.relabel = relabel
 
 
 def run_one(job: tuple[str, str, str, int, int, int]) -> dict:

@@ -15,6 +15,7 @@ Usage: python benchmarks/bench_offline_mixture.py [--seeds 100 101 102] [--worke
 from __future__ import annotations
 
 import argparse
+import contextlib
 import csv
 import os
 import tempfile
@@ -42,26 +43,19 @@ def run_one(job: tuple[str, int, int, int]) -> dict:
     import torch
 
     torch.set_num_threads(1)
-    from bench_offline import run_settings
+    from bench_offline import run_settings, spoiled_rewards
 
-    import agents.offline.train as offline_train
-    from agents.offline import load_minari
+    from agents.offline import load_minari, train_offline
 
     method, labels, seed, steps = job
     algo, margin = METHODS[method]
     kwargs = run_settings("Pendulum-v1", steps, seed)
     if margin is not None:
         kwargs["reward_config"] = replace(kwargs["reward_config"], margin=margin)
-    relabel = offline_train.relabel
-    if method == "mr-shuffled":
-        perm = np.random.default_rng(seed).permutation
-        offline_train.relabel = lambda d, m: perm(relabel(d, m))
+    shuffle = np.random.default_rng(seed).permutation
     t0 = time.process_time()
-    try:
-        out = offline_train.train_offline(load_minari(DATASET), algo=algo, feedback=labels,
-                                          **kwargs)  # fmt: skip
-    finally:
-        offline_train.relabel = relabel
+    with spoiled_rewards(shuffle) if method == "mr-shuffled" else contextlib.nullcontext():
+        out = train_offline(load_minari(DATASET), algo=algo, feedback=labels, **kwargs)
     return {
         "method": method, "labels": labels, "seed": seed,
         "normalized_score": out["eval/normalized_score"], "return_true": out["eval/return_true"],

@@ -23,7 +23,7 @@ from datetime import UTC, datetime
 from pathlib import Path
 
 import numpy as np
-from bench_offline import mean_return, run_settings
+from bench_offline import mean_return, run_settings, spoiled_rewards
 
 OUT = Path(__file__).resolve().parents[1] / "docs" / "results" / "offline_reward_control.json"
 
@@ -44,7 +44,6 @@ def main() -> None:
     import torch
 
     import agents
-    import agents.offline.train as offline_train
     from agents.offline import load_minari, train_offline
     from agents.offline.collect import collect
     from pbrl_gym.cli import main as cli
@@ -65,14 +64,10 @@ def main() -> None:
         "iql (true reward)": train_offline(ds, algo="iql", **kwargs)["eval/normalized_score"],
         "mr": train_offline(ds, algo="mr", feedback=100, **kwargs)["eval/normalized_score"],
     }
-    relabel = offline_train.relabel
-    try:
-        for name, spoil in CONTROLS.items():
-            offline_train.relabel = lambda d, m, spoil=spoil: spoil(relabel(d, m))
+    for name, spoil in CONTROLS.items():
+        with spoiled_rewards(spoil):
             out = train_offline(ds, algo="mr", feedback=100, **kwargs)
-            scores[f"mr, rewards {name}"] = out["eval/normalized_score"]
-    finally:
-        offline_train.relabel = relabel
+        scores[f"mr, rewards {name}"] = out["eval/normalized_score"]
     print(f"expert checkpoint (ref_max): {ref_max:.1f}")
     for name, score in scores.items():
         print(f"{name:28s} {score:7.1f}")

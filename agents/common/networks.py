@@ -21,6 +21,8 @@ from dataclasses import dataclass
 import torch
 from torch import nn
 
+from agents.common.linear import Linear
+
 __all__ = [
     "ConvQNetwork",
     "QNetwork",
@@ -36,13 +38,16 @@ __all__ = [
 
 
 def mlp(in_dim: int, out_dim: int, hidden_sizes: Sequence[int]) -> nn.Sequential:
-    """A ReLU multi-layer perceptron ``in_dim -> hidden_sizes... -> out_dim``."""
+    """A ReLU multi-layer perceptron ``in_dim -> hidden_sizes... -> out_dim``.
+
+    Its layers are :class:`agents.common.linear.Linear`: ``nn.Linear`` with the large CPU
+    products on oneDNN."""
     layers: list[nn.Module] = []
     last = in_dim
     for width in hidden_sizes:
-        layers += [nn.Linear(last, width), nn.ReLU()]
+        layers += [Linear(last, width), nn.ReLU()]
         last = width
-    layers.append(nn.Linear(last, out_dim))
+    layers.append(Linear(last, out_dim))
     return nn.Sequential(*layers)
 
 
@@ -249,9 +254,9 @@ class ConvQNetwork(nn.Module):
         layers.append(nn.Flatten())
         last *= h * w
         for width in hidden_sizes:
-            layers += [nn.Linear(last, int(width)), nn.ReLU()]
+            layers += [Linear(last, int(width)), nn.ReLU()]
             last = int(width)
-        layers.append(nn.Linear(last, num_actions))
+        layers.append(Linear(last, num_actions))
         self.net = nn.Sequential(*layers)
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:

@@ -15,7 +15,8 @@ itself (``create_graph=True``, as MRN's meta-gradient needs), the backward uses 
 differentiable torch products, so higher derivatives are exact.
 
 The results equal ``nn.Linear``'s up to float32 rounding (a different summation order).
-:func:`set_enabled` turns the oneDNN path off for the whole process.
+:func:`set_enabled` turns the oneDNN path off for the whole process, as does the environment
+variable ``PBRL_GYM_ONEDNN=0`` set before the first import.
 
 Example:
     >>> import torch
@@ -28,6 +29,8 @@ Example:
 
 from __future__ import annotations
 
+import os
+
 import torch
 from torch import nn
 
@@ -38,7 +41,7 @@ MIN_MULTIPLY_ADDS = 1 << 22
 
 _op = getattr(getattr(torch.ops, "mkldnn", None), "_linear_pointwise", None)
 _available: bool | None = None
-_enabled = True
+_enabled = os.environ.get("PBRL_GYM_ONEDNN", "1") != "0"
 
 
 def onednn_available() -> bool:

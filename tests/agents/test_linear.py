@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
+
 import pytest
 import torch
 from torch import nn
@@ -114,3 +118,11 @@ def test_state_dict_is_nn_linears():
     x = torch.randn(64, 4)
     torch.testing.assert_close(net(x), plain(x))
     assert isinstance(fast, nn.Linear)
+
+
+@pytest.mark.parametrize(("value", "enabled"), [("0", "False"), ("1", "True")])
+def test_environment_variable_sets_the_default(value, enabled):
+    code = "from agents.common import linear; print(linear.set_enabled(True))"
+    env = {**os.environ, "PBRL_GYM_ONEDNN": value}
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
+    assert out.stdout.strip() == enabled, out.stderr

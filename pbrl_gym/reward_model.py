@@ -2,7 +2,8 @@
 
 Every member is an MLP ``[obs, act, absorbing] -> tanh(.)`` in ``[-1, 1]``. The members are held
 as stacked weight tensors with a leading member dimension, so one forward or backward pass serves
-the whole ensemble (``torch.baddbmm``), never a Python loop over members.
+the whole ensemble (:func:`pbrl_gym.onednn.baddbmm`: ``torch.baddbmm``, with large CPU products
+on oneDNN), never a Python loop over members.
 
 * Input normalisation (``PreferenceConfig.normalize_inputs``): every *unbounded* input feature
   (:attr:`~pbrl_gym.spaces.FeatureEncoder.unbounded`) is standardised by the mean and standard
@@ -33,6 +34,7 @@ from torch import nn
 from pbrl_gym.config import PreferenceConfig
 from pbrl_gym.inference import EnsembleInference
 from pbrl_gym.losses import pmr_loss, pseudo_label_loss
+from pbrl_gym.onednn import baddbmm
 from pbrl_gym.pairs import PairBatch, step_features
 from pbrl_gym.spaces import FeatureEncoder
 
@@ -82,7 +84,7 @@ class EnsembleMLP(nn.Module):
         h = x
         last = len(self.weights) - 1
         for i, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
-            h = torch.baddbmm(b, h, w)
+            h = baddbmm(b, h, w)
             h = torch.tanh(h) if i == last else nn.functional.leaky_relu(h)
         return h.squeeze(-1)
 

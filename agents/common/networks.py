@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import torch
 from torch import nn
 
-from agents.common.linear import Linear
+from pbrl_gym.onednn import Linear
 
 __all__ = [
     "ConvQNetwork",
@@ -40,7 +40,7 @@ __all__ = [
 def mlp(in_dim: int, out_dim: int, hidden_sizes: Sequence[int]) -> nn.Sequential:
     """A ReLU multi-layer perceptron ``in_dim -> hidden_sizes... -> out_dim``.
 
-    Its layers are :class:`agents.common.linear.Linear`: ``nn.Linear`` with the large CPU
+    Its layers are :class:`pbrl_gym.onednn.Linear`: ``nn.Linear`` with the large CPU
     products on oneDNN."""
     layers: list[nn.Module] = []
     last = in_dim

@@ -1,4 +1,4 @@
-"""agents.common.linear: oneDNN products that equal nn.Linear's, gradients included."""
+"""pbrl_gym.onednn: products equal to nn.Linear's and torch.baddbmm's, gradients included."""
 
 from __future__ import annotations
 
@@ -11,8 +11,8 @@ import torch
 from torch import nn
 from torch.profiler import ProfilerActivity, profile
 
-from agents.common import linear as lin
 from agents.common.networks import mlp
+from pbrl_gym import onednn as lin
 
 pytestmark = pytest.mark.skipif(not lin.onednn_available(), reason="torch built without oneDNN")
 
@@ -122,7 +122,50 @@ def test_state_dict_is_nn_linears():
 
 @pytest.mark.parametrize(("value", "enabled"), [("0", "False"), ("1", "True")])
 def test_environment_variable_sets_the_default(value, enabled):
-    code = "from agents.common import linear; print(linear.set_enabled(True))"
+    code = "from pbrl_gym import onednn; print(onednn.set_enabled(True))"
     env = {**os.environ, "PBRL_GYM_ONEDNN": value}
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
     assert out.stdout.strip() == enabled, out.stderr
+
+
+def _ensemble(members: int = 3, rows: int = 2048, inner: int = 64, out: int = 256, seed: int = 0):
+    gen = torch.Generator().manual_seed(seed)
+    bias = torch.randn(members, 1, out, generator=gen)
+    h = torch.randn(members, rows, inner, generator=gen)
+    weight = torch.randn(members, inner, out, generator=gen) / inner**0.5
+    return bias, h, weight
+
+
+def test_baddbmm_and_its_gradients_equal_torch_baddbmm():
+    bias, h, weight = _ensemble()
+    leaves = [[t.clone().requires_grad_() for t in (bias, h, weight)] for _ in range(2)]
+    g = torch.randn(3, 2048, 256, generator=torch.Generator().manual_seed(1))
+    ours, ref = lin.baddbmm(*leaves[0]), torch.baddbmm(*leaves[1])
+    assert "mkldnn::_linear_pointwise" in _ops(lambda: lin.baddbmm(bias, h, weight))
+    torch.testing.assert_close(ours, ref, rtol=1e-5, atol=1e-4)
+    (ours * g).sum().backward()
+    (ref * g).sum().backward()
+    for a, b in zip(leaves[0], leaves[1], strict=True):
+        torch.testing.assert_close(a.grad, b.grad, rtol=1e-5, atol=1e-3)
+
+
+def test_baddbmm_takes_an_expanded_input_and_small_products_fall_back():
+    bias, h, weight = _ensemble()
+    shared = h[0].unsqueeze(0).expand(3, -1, -1)  # one input for every member
+    torch.testing.assert_close(
+        lin.baddbmm(bias, shared, weight), torch.baddbmm(bias, shared, weight), rtol=1e-5, atol=1e-4
+    )
+    small = _ensemble(rows=8)
+    assert "mkldnn::_linear_pointwise" not in _ops(lambda: lin.baddbmm(*small))
+    torch.testing.assert_close(lin.baddbmm(*small), torch.baddbmm(*small))
+
+
+def test_baddbmm_second_derivatives_equal_torch_baddbmm():
+    results = []
+    for fn in (lin.baddbmm, torch.baddbmm):
+        bias, h, weight = (t.requires_grad_() for t in _ensemble(rows=1024))
+        (gw,) = torch.autograd.grad(fn(bias, h, weight).pow(2).sum(), weight, create_graph=True)
+        (gb,) = torch.autograd.grad(gw.pow(2).sum(), bias)
+        results.append(gb)
+    torch.testing.assert_close(results[0], results[1], rtol=1e-4, atol=1e-1)
+    assert results[0].abs().max() > 0

@@ -1,10 +1,11 @@
-"""A drop-in ``nn.Linear`` whose large CPU float32 products run on oneDNN.
+"""Large CPU float32 products on oneDNN: a drop-in ``nn.Linear`` and ``torch.baddbmm``.
 
 PyTorch's CPU wheels compute a float32 ``nn.Linear`` with MKL's GEMM. On AMD processors MKL
 takes its AVX2 kernels even where the processor has AVX-512, while oneDNN (also inside every
 CPU wheel) chooses its kernels from the instruction set alone. A 256x256 hidden layer at batch
 256, the product that dominates an actor-critic update, then runs about twice as fast on oneDNN
-(``benchmarks/bench_linear.py`` prints both rates and the SAC update time with each).
+(``benchmarks/bench_linear.py`` prints both rates, the SAC update time and the reward
+ensemble's training step with each).
 
 :class:`Linear` sends a product through oneDNN when it is large enough for oneDNN's fixed cost
 per call (about 15 us) to pay off (``rows * in * out >= 2**22``), the tensors are float32 on the
@@ -14,7 +15,12 @@ products as ``nn.Linear``'s, through the same choice. When autograd records the 
 itself (``create_graph=True``, as MRN's meta-gradient needs), the backward uses ordinary
 differentiable torch products, so higher derivatives are exact.
 
-The results equal ``nn.Linear``'s up to float32 rounding (a different summation order).
+:func:`baddbmm` does the same for the reward ensemble's batched layers
+(``bias + h @ weight`` with a member dimension): oneDNN has no batched call, so it runs one
+product per member inside one autograd node, and the ensemble stays one tensor.
+
+The results equal ``nn.Linear``'s and ``torch.baddbmm``'s up to float32 rounding (a different
+summation order).
 :func:`set_enabled` turns the oneDNN path off for the whole process, as does the environment
 variable ``PBRL_GYM_ONEDNN=0`` set before the first import.
 
@@ -34,7 +40,7 @@ import os
 import torch
 from torch import nn
 
-__all__ = ["Linear", "linear", "matmul", "onednn_available", "set_enabled"]
+__all__ = ["Linear", "baddbmm", "linear", "matmul", "onednn_available", "set_enabled"]
 
 MIN_MULTIPLY_ADDS = 1 << 22
 """Products with fewer multiply-adds than this stay on ``torch.mm``/``nn.functional.linear``."""
@@ -126,6 +132,54 @@ def linear(x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor | None = No
     flat = x.reshape(rows, in_features)
     y = _OneDNNLinear.apply(flat, weight, bias)
     return y.reshape(*x.shape[:-1], out_features)
+
+
+class _OneDNNBaddbmm(torch.autograd.Function):
+    """``bias + h @ weight`` per member on oneDNN, backward products on oneDNN too."""
+
+    @staticmethod
+    def forward(bias: torch.Tensor, h: torch.Tensor, weight: torch.Tensor) -> torch.Tensor:
+        members = weight.shape[0]
+        return torch.stack(
+            [_op(h[m], weight[m].t(), bias[m, 0], "none", [], "") for m in range(members)]
+        )
+
+    @staticmethod
+    def setup_context(ctx, inputs, output) -> None:  # noqa: ANN001 - autograd's signature
+        _, h, weight = inputs
+        ctx.save_for_backward(h, weight)
+
+    @staticmethod
+    def backward(ctx, grad: torch.Tensor):  # noqa: ANN001, ANN205 - autograd's signature
+        h, weight = ctx.saved_tensors
+        need_b, need_h, need_w = ctx.needs_input_grad
+        mm = torch.mm if torch.is_grad_enabled() else matmul  # create_graph: differentiable
+        members = range(weight.shape[0])
+        grad_h = torch.stack([mm(grad[m], weight[m].t()) for m in members]) if need_h else None
+        grad_w = torch.stack([mm(h[m].t(), grad[m]) for m in members]) if need_w else None
+        grad_b = grad.sum(1, keepdim=True) if need_b else None
+        return grad_b, grad_h, grad_w
+
+
+def baddbmm(bias: torch.Tensor, h: torch.Tensor, weight: torch.Tensor) -> torch.Tensor:
+    """``torch.baddbmm(bias, h, weight)`` for a member dimension, on oneDNN when large.
+
+    Args:
+        bias: ``(M, 1, out)``.
+        h: ``(M, N, in)`` (an expanded view of one ``(N, in)`` tensor is fine).
+        weight: ``(M, in, out)``.
+
+    Returns:
+        ``(M, N, out)``.
+    """
+    members, rows, inner = h.shape
+    if (
+        bias.shape != (members, 1, weight.shape[2])
+        or bias.dtype != torch.float32
+        or not _use_onednn(h, weight, rows, inner, weight.shape[2])
+    ):
+        return torch.baddbmm(bias, h, weight)
+    return _OneDNNBaddbmm.apply(bias, h, weight)
 
 
 class Linear(nn.Linear):

@@ -66,7 +66,7 @@ def options(model: RewardModel, rows: int) -> dict[str, Callable[[np.ndarray, np
     return out
 
 
-def _best_of(fn: Callable[[], object], seconds: float, repeats: int) -> float:
+def best_of(fn: Callable[[], object], seconds: float, repeats: int) -> float:
     """Fastest mean seconds per call of ``fn`` over ``repeats`` rounds of ``seconds``."""
     best = np.inf
     for _ in range(repeats):
@@ -94,11 +94,11 @@ def floors(model: RewardModel, seconds: float, repeats: int) -> dict[str, float]
             return total
 
         read(flat)
-        read_s = _best_of(lambda: read(flat), seconds, repeats)
+        read_s = best_of(lambda: read(flat), seconds, repeats)
     else:
-        read_s = _best_of(lambda: np.add.reduce(flat), seconds, repeats)
+        read_s = best_of(lambda: np.add.reduce(flat), seconds, repeats)
     a = np.random.default_rng(0).normal(size=(1024, 1024)).astype(np.float32)
-    gemm_s = _best_of(lambda: single_threaded(np.matmul, a, a), seconds, repeats)
+    gemm_s = best_of(lambda: single_threaded(np.matmul, a, a), seconds, repeats)
     gflops = 2.0 * 1024**3 / gemm_s / 1e9
     # The same rate at a vector env's shape: one hidden layer of every member for 16 rows,
     # (M, 16, H) @ (M, H, H), by NumPy and by torch, one thread each; the faster one counts.
@@ -110,8 +110,8 @@ def floors(model: RewardModel, seconds: float, repeats: int) -> dict[str, float]
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
     try:
-        np16 = _best_of(lambda: single_threaded(np.matmul, x16, w16), seconds, repeats)
-        torch16 = _best_of(lambda: torch.bmm(*t16), seconds, repeats)
+        np16 = best_of(lambda: single_threaded(np.matmul, x16, w16), seconds, repeats)
+        torch16 = best_of(lambda: torch.bmm(*t16), seconds, repeats)
     finally:
         torch.set_num_threads(threads)
     gflops16 = 2.0 * m * 16 * h * h / min(np16, torch16) / 1e9

@@ -5,7 +5,8 @@ Three parts, one torch thread, figures printed and written to ``docs/results/spe
 - ``products``: microseconds and GFLOP/s of the forward product ``x @ W.T + b`` for the
   agents' layer shapes (batch 256 through a 2x256 critic, the 16-row and 1-row cases), with
   ``nn.functional.linear`` (MKL) and with :func:`pbrl_gym.onednn.linear` (oneDNN above its
-  size threshold); best of ``--repeats`` rounds.
+  size threshold); best of ``--repeats`` rounds of 0.2 s
+  (``bench_inference.best_of``).
 - ``update``: milliseconds per SAC update (batch 256, 2x256 networks, HalfCheetah's sizes) with
   the oneDNN path on and off, alternating ``--rounds`` times in one process on the same agent
   state; the ratio is taken within each round and the median reported.
@@ -29,6 +30,7 @@ from datetime import UTC, datetime
 from pathlib import Path
 
 import torch
+from bench_inference import best_of
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
@@ -40,24 +42,13 @@ OUT = Path(__file__).resolve().parents[1] / "docs" / "results" / "speed_linear.j
 SHAPES = [(256, 23, 256), (256, 256, 256), (256, 256, 1), (16, 256, 256), (1, 256, 256)]
 
 
-def best_us(fn, calls: int, repeats: int) -> float:
-    best = float("inf")
-    for _ in range(repeats):
-        t = time.perf_counter()
-        for _ in range(calls):
-            fn()
-        best = min(best, (time.perf_counter() - t) / calls)
-    return best * 1e6
-
-
 def products(repeats: int) -> list[dict]:
     rows = []
     gen = torch.Generator().manual_seed(0)
     for b, i, o in SHAPES:
         x, w, bias = (torch.randn(s, generator=gen) for s in ((b, i), (o, i), (o,)))
-        calls = max(20, int(2e8 // (b * i * o + 2e5)))
         mkl, fast = (
-            best_us(lambda f=f, x=x, w=w, bias=bias: f(x, w, bias), calls, repeats)
+            1e6 * best_of(lambda f=f, x=x, w=w, bias=bias: f(x, w, bias), 0.2, repeats)
             for f in (torch.nn.functional.linear, lin.linear)
         )
         flop = 2 * b * i * o

@@ -125,9 +125,11 @@ def linear(x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor | None = No
     """
     out_features, in_features = weight.shape
     rows = x.numel() // in_features if in_features else 0
-    if x.dim() < 2 or not _use_onednn(x, weight, rows, in_features, out_features):
-        return nn.functional.linear(x, weight, bias)
-    if bias is not None and bias.dtype != torch.float32:
+    if (
+        x.dim() < 2
+        or (bias is not None and bias.dtype != torch.float32)
+        or not _use_onednn(x, weight, rows, in_features, out_features)
+    ):
         return nn.functional.linear(x, weight, bias)
     flat = x.reshape(rows, in_features)
     y = _OneDNNLinear.apply(flat, weight, bias)

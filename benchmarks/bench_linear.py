@@ -36,7 +36,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from agents.sac import SAC  # noqa: E402
 from pbrl_gym import onednn as lin  # noqa: E402
-from pbrl_gym.reward_model import EnsembleMLP  # noqa: E402
+from pbrl_gym.ensemble import EnsembleMLP  # noqa: E402
 
 OUT = Path(__file__).resolve().parents[1] / "docs" / "results" / "speed_linear.json"
 SHAPES = [(256, 23, 256), (256, 256, 256), (256, 256, 1), (16, 256, 256), (1, 256, 256)]

@@ -11,7 +11,7 @@ normalisation folded into the first layer, and evaluates it in two ways:
   :meth:`EnsembleInference.relabel`): the first layer of all members is one ``(D, M*H)``
   matrix product, every later layer one batched ``matmul``.
 
-Both give the torch model's outputs (:class:`~pbrl_gym.reward_model.EnsembleMLP`) up to float32
+Both give the torch model's outputs (:class:`~pbrl_gym.ensemble.EnsembleMLP`) up to float32
 rounding. numba is optional (``pip install 'pbrl-gym[fast]'``); :data:`HAVE_NUMBA` says whether
 the compiled kernel is in use.
 """
@@ -106,7 +106,7 @@ class EnsembleInference:
 
     Args:
         weights: Per layer, ``(M, fan_in, fan_out)`` weights (member-first, as
-            :class:`~pbrl_gym.reward_model.EnsembleMLP` holds them).
+            :class:`~pbrl_gym.ensemble.EnsembleMLP` holds them).
         biases: Per layer, ``(M, 1, fan_out)`` biases.
         input_mean: ``(D,)`` shift of the raw features.
         input_std: ``(D,)`` scale of the raw features.

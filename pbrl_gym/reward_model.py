@@ -1,9 +1,8 @@
 """A batched ensemble of reward networks trained from pairwise preferences.
 
-Every member is an MLP ``[obs, act, absorbing] -> tanh(.)`` in ``[-1, 1]``. The members are held
-as stacked weight tensors with a leading member dimension, so one forward or backward pass serves
-the whole ensemble (:func:`pbrl_gym.onednn.baddbmm`: ``torch.baddbmm``, with large CPU products
-on oneDNN), never a Python loop over members.
+Every member is an MLP ``[obs, act, absorbing] -> tanh(.)`` in ``[-1, 1]``; the members are one
+:class:`~pbrl_gym.ensemble.EnsembleMLP` (stacked weight tensors with a leading member dimension,
+one forward or backward pass for the whole ensemble, never a Python loop over members).
 
 * Input normalisation (``PreferenceConfig.normalize_inputs``): every *unbounded* input feature
   (:attr:`~pbrl_gym.spaces.FeatureEncoder.unbounded`) is standardised by the mean and standard
@@ -23,70 +22,22 @@ See ``docs/reward-model.md`` and ``docs/termination.md`` for why.
 
 from __future__ import annotations
 
-import math
-import os
 from typing import Any
 
 import numpy as np
 import torch
-from torch import nn
 
 from pbrl_gym.config import PreferenceConfig
+from pbrl_gym.ensemble import EnsembleMLP
 from pbrl_gym.inference import EnsembleInference
 from pbrl_gym.losses import pmr_loss, pseudo_label_loss
-from pbrl_gym.onednn import baddbmm
 from pbrl_gym.pairs import PairBatch, step_features
 from pbrl_gym.spaces import FeatureEncoder
 
-__all__ = ["EnsembleMLP", "RewardModel", "step_features"]
+__all__ = ["RewardModel", "step_features"]
 
 
-def _one_torch_thread_after_fork() -> None:
-    # A process forked after torch started its intra-op thread pool (Gymnasium's async vector
-    # envs fork their workers) deadlocks in its first parallel torch op unless it runs on one
-    # thread: the pool's threads do not exist in the child.
-    torch.set_num_threads(1)
-
-
-if hasattr(os, "register_at_fork"):
-    os.register_at_fork(after_in_child=_one_torch_thread_after_fork)
 _STD_FLOOR = 1e-2
-
-
-class EnsembleMLP(nn.Module):
-    """``M`` MLPs evaluated in one batched pass.
-
-    Args:
-        in_dim: Input features per step.
-        hidden_sizes: Hidden widths.
-        members: Ensemble size ``M``.
-        generator: Seeded generator for the initial weights.
-    """
-
-    def __init__(
-        self, in_dim: int, hidden_sizes: tuple[int, ...], members: int, generator: torch.Generator
-    ) -> None:
-        super().__init__()
-        sizes = (in_dim, *hidden_sizes, 1)
-        self.weights = nn.ParameterList()
-        self.biases = nn.ParameterList()
-        for fan_in, fan_out in zip(sizes[:-1], sizes[1:], strict=True):
-            bound = 1.0 / math.sqrt(fan_in)
-            w = (torch.rand(members, fan_in, fan_out, generator=generator) * 2 - 1) * bound
-            b = (torch.rand(members, 1, fan_out, generator=generator) * 2 - 1) * bound
-            self.weights.append(nn.Parameter(w))
-            self.biases.append(nn.Parameter(b))
-
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        """``x: (M, N, in_dim)`` (or ``(N, in_dim)``, shared by all members) -> ``(M, N)``."""
-        if x.dim() == 2:
-            x = x.unsqueeze(0).expand(len(self.weights[0]), -1, -1)
-        h = x
-        last = len(self.weights) - 1
-        for i, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
-            h = baddbmm(b, h, w)
-            h = torch.tanh(h) if i == last else nn.functional.leaky_relu(h)
-        return h.squeeze(-1)
 
 
 class RewardModel:
@@ -431,7 +382,7 @@ class RewardModel:
         n, t, d = x0.shape
         r0 = self._members_np(x0.reshape(n * t, d)).reshape(-1, n, t).sum(-1)
         r1 = self._members_np(x1.reshape(n * t, d)).reshape(-1, n, t).sum(-1)
-        return 1.0 / (1.0 + np.exp(-(r1 - r0)))
+        return 0.5 * (1.0 + np.tanh(0.5 * (r1 - r0)))  # the logistic function, no overflow
 
     # ------------------------------------------------------------------ persistence
     def state_dict(self) -> dict[str, Any]:

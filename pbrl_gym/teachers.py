@@ -118,7 +118,7 @@ class ScriptedTeacher:
         if math.isinf(self.beta):
             labels = np.where(d1 > d0, 1.0, np.where(d1 < d0, 0.0, 0.5))
         else:
-            p1 = 1.0 / (1.0 + np.exp(-self.beta * (d1 - d0)))
+            p1 = 0.5 * (1.0 + np.tanh(0.5 * self.beta * (d1 - d0)))  # logistic, no overflow
             labels = (self.rng.random(n) < p1).astype(np.float64)
         if self.eps_mistake > 0:
             flip = self.rng.random(n) < self.eps_mistake

@@ -16,6 +16,7 @@ MODULES = [
     "pbrl_gym.store",
     "pbrl_gym.teachers",
     "pbrl_gym.reward_model",
+    "pbrl_gym.ensemble",
     "pbrl_gym.inference",
     "pbrl_gym.integrations.sb3",
     "pbrl_gym.config",

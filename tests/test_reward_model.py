@@ -1,6 +1,7 @@
 from __future__ import annotations
 
 import math
+import warnings
 
 import gymnasium as gym
 import numpy as np
@@ -310,3 +311,23 @@ def test_step_on_refuses_a_non_finite_gradient_and_keeps_the_weights():
     assert all(torch.equal(a, b) for a, b in zip(before, model.net.parameters(), strict=True))
     assert model.step_on(model.differentiable_reward(x).sum()) > 0.0
     assert not all(torch.equal(a, b) for a, b in zip(before, model.net.parameters(), strict=True))
+
+
+def test_pair_probabilities_saturate_without_overflow_on_long_segments():
+    model = RewardModel(ENC, PreferenceConfig(ensemble_size=2, reward_hidden_sizes=(8,)), seed=0)
+    with torch.no_grad():  # reward tanh(80 x_0) for x_0 > 0, tanh(0.8 x_0) below: about +1 or -0.66
+        model.net.weights[0].zero_()
+        model.net.weights[0][:, 0, :] = 10.0
+        model.net.weights[1].fill_(1.0)
+        for b in model.net.biases:
+            b.zero_()
+    model._refresh_cache()
+    x0, x1 = np.zeros((2, 3, 200, 6), np.float32)
+    x0[..., 0], x1[..., 0] = 1.0, -1.0  # segment 0 is worth about +200, segment 1 about -130
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # float32 exp(330) would overflow
+        p = model.pair_probabilities(x0, x1)
+    assert p.shape == (2, 3) and p.dtype == np.float32
+    np.testing.assert_array_equal(p, 0.0)
+    np.testing.assert_array_equal(model.pair_probabilities(x1, x0), 1.0)
+    np.testing.assert_allclose(model.pair_probabilities(x0, x0), 0.5)

@@ -1,6 +1,7 @@
 from __future__ import annotations
 
 import math
+import warnings
 
 import numpy as np
 import pytest
@@ -29,6 +30,14 @@ def test_stochastic_follows_bradley_terry_probability():
     expected = 1 / (1 + math.exp(-2.0))
     assert labels.mean() == pytest.approx(expected, abs=0.01)
     assert set(np.unique(labels)) == {0.0, 1.0}
+
+
+def test_stochastic_teacher_is_certain_on_very_different_returns_without_overflow():
+    b = make_batch(np.zeros((4, 1)), np.array([[-900.0], [900.0], [-2000.0], [2000.0]]))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # exp(2000) overflows float64
+        labels = ScriptedTeacher(beta=1.0, seed=0).label(b)
+    np.testing.assert_array_equal(labels, [0.0, 1.0, 0.0, 1.0])
 
 
 def test_myopic_weights_recent_steps_more():

@@ -22,7 +22,7 @@ __all__ = ["add_sweep_arguments", "add_report_arguments", "run_sweep_command",
 
 def add_sweep_arguments(parser: argparse.ArgumentParser) -> None:
     """The ``pbrl-gym sweep`` arguments."""
-    parser.add_argument("file", help="TOML sweep file (see docs/sweeps.md)")
+    parser.add_argument("file", help="TOML or YAML (.yaml/.yml) sweep file (see docs/sweeps.md)")
     parser.add_argument("--out", required=True, help="sweep folder; starting again resumes it")
     parser.add_argument(
         "--max-parallel", type=int, default=None, metavar="N",

@@ -1,6 +1,7 @@
 """Sweep files: which ``pbrl-gym train`` runs a sweep holds (envs x algorithms x seeds x overrides).
 
-A sweep file is TOML (read with :mod:`tomllib`)::
+A sweep file is TOML (read with :mod:`tomllib`) or YAML (``.yaml``/``.yml``, read with PyYAML's
+safe loader, with ``3e-4`` read as a float as in YAML 1.2); the TOML layout::
 
     seeds = [0, 1]                  # every trial is run once per seed
     algos = ["pebble", "star"]      # pbrl-gym train --algo names
@@ -18,6 +19,14 @@ A sweep file is TOML (read with :mod:`tomllib`)::
     [[overrides]]                   # optional: every trial once per entry, named by `name`
     name = "eta0.3"
     eta = 0.3
+
+and the same in YAML::
+
+    seeds: [0, 1]
+    algos: [pebble, star]
+    flags: {steps: 2000, hidden: 32}
+    tasks:
+      - {env: Pendulum-v1, max_feedback: 40, extra_algos: [sac-true]}
 
 Flag names are the ``pbrl-gym train`` flags without the dashes, with ``_`` or ``-``
 (``segment_length`` or ``segment-length``): the run's options and the preference settings
@@ -37,6 +46,7 @@ from __future__ import annotations
 
 import dataclasses
 import os
+import re
 import tomllib
 import typing
 from dataclasses import dataclass, field
@@ -217,6 +227,15 @@ def _check_algos(where: str, algos: tuple[str, ...]) -> None:
             )
 
 
+def _table(where: str, raw: Any) -> dict[str, Any]:
+    """``raw`` if it is a table with string keys (TOML always gives one; YAML may not)."""
+    if not (isinstance(raw, dict) and all(isinstance(k, str) for k in raw)):
+        raise ConfigError(
+            f"sweep file: {where} expected a table of key = value pairs; got {raw!r}."
+        )
+    return raw
+
+
 def parse_sweep(data: dict[str, Any]) -> SweepSpec:
     """Validate a sweep file's parsed content (see the module docs for the layout).
 
@@ -224,6 +243,11 @@ def parse_sweep(data: dict[str, Any]) -> SweepSpec:
         ConfigError: Unknown keys or train flags (the message names the key and the allowed
             ones), values of the wrong type, unknown algorithms, no tasks or no seeds.
     """
+    if not isinstance(data, dict):
+        raise ConfigError(
+            f"sweep file: expected a table (mapping) of {sorted(TOP_KEYS)} at the top level; "
+            f"got {type(data).__name__}."
+        )
     _check_keys("the top level", data, TOP_KEYS)
     seeds = data.get("seeds", [0])
     if not (isinstance(seeds, list) and seeds and all(type(s) is int for s in seeds)):
@@ -232,7 +256,7 @@ def parse_sweep(data: dict[str, Any]) -> SweepSpec:
         raise ConfigError(f"sweep file: `seeds` expected distinct seeds; got {seeds!r}.")
     algos = _str_list("`algos`", data.get("algos", []))
     _check_algos("`algos`", algos)
-    common = _check_flags("[flags]", data.get("flags", {}))
+    common = _check_flags("[flags]", _table("[flags]", data.get("flags", {})))
     tasks_raw = data.get("tasks", [])
     if not isinstance(tasks_raw, list) or not tasks_raw:
         raise ConfigError(
@@ -241,7 +265,8 @@ def parse_sweep(data: dict[str, Any]) -> SweepSpec:
     tasks, names = [], set()
     for i, raw in enumerate(tasks_raw):
         where = f"[[tasks]] #{i + 1}"
-        if "env" not in raw or not isinstance(raw["env"], str):
+        raw = _table(where, raw)
+        if not isinstance(raw.get("env"), str):
             raise ConfigError(f"sweep file: {where} expected an `env` string; got {raw!r}.")
         own = {k: v for k, v in raw.items() if k not in TASK_KEYS}
         flags = {**common, **_check_flags(where, own, also=TASK_KEYS)}
@@ -258,8 +283,14 @@ def parse_sweep(data: dict[str, Any]) -> SweepSpec:
         names.add(name)
         tasks.append(TaskSpec(raw["env"], name, tuple(dict.fromkeys(task_algos)), flags))
     overrides = []
-    for i, raw in enumerate(data.get("overrides", [])):
+    overrides_raw = data.get("overrides", [])
+    if not isinstance(overrides_raw, list):
+        raise ConfigError(
+            f"sweep file: `overrides` expected a list of tables; got {overrides_raw!r}."
+        )
+    for i, raw in enumerate(overrides_raw):
         where = f"[[overrides]] #{i + 1}"
+        raw = _table(where, raw)
         name = raw.get("name")
         if not isinstance(name, str) or not name or "/" in name:
             raise ConfigError(
@@ -276,18 +307,59 @@ def parse_sweep(data: dict[str, Any]) -> SweepSpec:
     )  # fmt: skip
 
 
+def _yaml_loader() -> type:
+    """PyYAML's safe loader, reading ``3e-4`` and ``1e6`` as floats (YAML 1.2's rule; PyYAML's
+    YAML 1.1 rule wants a dot, ``3.0e-4``, and otherwise gives a string)."""
+    import yaml
+
+    class Loader(yaml.SafeLoader):
+        pass
+
+    float_re = re.compile(
+        r"""^[-+]?(?:[0-9][0-9_]*\.[0-9_]*(?:[eE][-+]?[0-9]+)?  # 1.5, 1., 1.5e-3
+        |\.[0-9_]+(?:[eE][-+]?[0-9]+)?                          # .5
+        |[0-9][0-9_]*[eE][-+]?[0-9]+                             # 3e-4, 1e6
+        |\.(?:inf|Inf|INF)|\.(?:nan|NaN|NAN))$""",
+        re.X,
+    )
+    Loader.add_implicit_resolver("tag:yaml.org,2002:float", float_re, list("-+0123456789."))
+    return Loader
+
+
 def load_sweep(path: str | os.PathLike[str]) -> SweepSpec:
-    """Read and validate a TOML sweep file.
+    """Read and validate a sweep file: TOML, or YAML when its name ends in ``.yaml``/``.yml``.
 
     Raises:
-        ConfigError: A file that is not TOML, or any error of :func:`parse_sweep`.
-        FileNotFoundError: If ``path`` does not exist.
+        ConfigError: A missing file, a file that does not parse, or any error of
+            :func:`parse_sweep`.
     """
-    with open(path, "rb") as f:
+    name = os.fspath(path)
+    is_yaml = name.lower().endswith((".yaml", ".yml"))
+    if not os.path.isfile(name):
+        raise ConfigError(
+            f"load_sweep({name!r}): no such file; expected a TOML (or .yaml) sweep file, e.g. "
+            "examples/sweep.toml."
+        )
+    with open(name, "rb") as f:
+        raw = f.read()
+    if is_yaml:
         try:
-            data = tomllib.load(f)
-        except tomllib.TOMLDecodeError as exc:
+            import yaml
+        except ImportError:
             raise ConfigError(
-                f"load_sweep({os.fspath(path)!r}): expected a TOML file; {exc}."
+                f"load_sweep({name!r}): YAML sweep files need PyYAML: pip install "
+                "'pbrl-gym[sweep]' (or write the file as TOML)."
+            ) from None
+        try:
+            data = yaml.load(raw.decode("utf-8"), Loader=_yaml_loader())  # noqa: S506
+        except (yaml.YAMLError, UnicodeDecodeError) as exc:
+            raise ConfigError(f"load_sweep({name!r}): expected a YAML file; {exc}.") from None
+    else:
+        try:
+            data = tomllib.loads(raw.decode("utf-8"))
+        except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+            raise ConfigError(
+                f"load_sweep({name!r}): expected a TOML file (or a .yaml/.yml name for YAML); "
+                f"{exc}."
             ) from None
     return parse_sweep(data)

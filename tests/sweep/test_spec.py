@@ -117,3 +117,49 @@ def test_a_file_that_is_not_toml(tmp_path):
     path.write_text("seeds = [0,\n")
     with pytest.raises(ConfigError, match=r"load_sweep\('.*bad.toml'\): expected a TOML file"):
         load_sweep(path)
+
+
+def test_the_yaml_example_plans_what_the_toml_example_plans():
+    assert load_sweep("examples/sweep.yaml") == load_sweep("examples/sweep.toml")
+
+
+def test_yaml_reads_exponent_floats_as_floats(tmp_path):
+    path = tmp_path / "s.yml"
+    path.write_text("seeds: [0]\nalgos: [star]\nflags: {reward_lr: 3e-4, eta: 1e-1}\n"
+                    "tasks:\n  - env: Pendulum-v1\n")  # fmt: skip
+    flags = load_sweep(path).tasks[0].flags
+    assert flags["reward_lr"] == pytest.approx(3e-4) and flags["eta"] == pytest.approx(0.1)
+
+
+@pytest.mark.parametrize(
+    "text, match",
+    [
+        ("- env: Pendulum-v1\n", r"expected a table \(mapping\) .* at the top level; got list"),
+        (
+            "tasks: [Pendulum-v1]\n",
+            r"\[\[tasks\]\] #1 expected a table of key = value pairs; "
+            r"got 'Pendulum-v1'",
+        ),  # fmt: skip
+        ("flags: [steps]\ntasks: [{env: Pendulum-v1}]\n", r"\[flags\] expected a table"),
+        (
+            "algos: [star]\ntasks: [{env: Pendulum-v1}]\noverrides: {eta: 1}\n",
+            r"`overrides` expected a list",
+        ),
+        (
+            "algos: [star]\ntasks: [{env: Pendulum-v1}]\noverrides: [3]\n",
+            r"\[\[overrides\]\] #1 expected a table",
+        ),
+        ("tasks: [{env: 5}]\n", r"\[\[tasks\]\] #1 expected an `env` string; got \{'env': 5\}"),
+        ("tasks: [\n", r"expected a YAML file"),
+    ],
+)
+def test_yaml_files_that_are_not_sweep_tables_get_clear_errors(tmp_path, text, match):
+    path = tmp_path / "s.yaml"
+    path.write_text(text)
+    with pytest.raises(ConfigError, match=match):
+        load_sweep(path)
+
+
+def test_a_missing_file_names_the_path(tmp_path):
+    with pytest.raises(ConfigError, match=r"load_sweep\('.*nope.toml'\): no such file"):
+        load_sweep(tmp_path / "nope.toml")

@@ -16,6 +16,7 @@ __all__ = [
     "ConfigError",
     "SuiteNotInstalledError",
     "UnknownEnvError",
+    "ClusterError",
 ]
 
 
@@ -49,3 +50,7 @@ class SuiteNotInstalledError(PbRLError, ImportError):
 
 class UnknownEnvError(PbRLError, ValueError):
     """An environment id that no adapter knows."""
+
+
+class ClusterError(PbRLError, ConnectionError):
+    """A Ray cluster that a sweep cannot connect to."""

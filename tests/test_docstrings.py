@@ -37,6 +37,7 @@ MODULES = [
     "pbrl_gym.sweep",
     "pbrl_gym.sweep.cli",
     "pbrl_gym.sweep.progress",
+    "pbrl_gym.sweep.runner",
     "pbrl_gym.sweep.recorded",
 ]
 

@@ -30,12 +30,13 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
+from pbrl_gym.errors import ClusterError
 from pbrl_gym.sweep.plan import Trial, check_planned, plan_trials, steps_done, trial_status
 from pbrl_gym.sweep.progress import Progress
 from pbrl_gym.sweep.recorded import check_recorded, finished_trials, load_recorded
 from pbrl_gym.sweep.spec import SweepSpec
 
-__all__ = ["SweepResult", "free_cores", "run_sweep", "run_trial"]
+__all__ = ["SweepResult", "cluster_auth_mode", "free_cores", "run_sweep", "run_trial"]
 
 #: Environment variables passed on to the trials' processes when set in the sweep's.
 PASSED_ENV = ("PYTHONPATH", "MUJOCO_GL", "PYOPENGL_PLATFORM", "OMP_NUM_THREADS")
@@ -131,6 +132,34 @@ def _write_plan(spec: SweepSpec, trials: list[Trial], out: str) -> None:
         json.dump(plan, f, indent=2)
 
 
+AUTH_MODE = "RAY_AUTH_MODE"
+
+
+def cluster_auth_mode(env: dict[str, str] | None = None) -> str | None:
+    """The ``RAY_AUTH_MODE`` to connect to a cluster with, or None to leave it as it is.
+
+    ``ray start --head`` turns Ray's token authentication on when ``RAY_AUTH_MODE`` is unset and
+    a token is there (``RAY_AUTH_TOKEN``, ``RAY_AUTH_TOKEN_PATH`` or ``~/.ray/auth_token``, which
+    every local ``ray.init()`` writes), but ``ray.init(address=...)`` never does, and then waits
+    forever for the cluster's id. So, with the mode unset and a token at hand, the sweep
+    connects in token mode, as the head node started; ``RAY_AUTH_MODE=disabled`` opts out.
+
+    Example:
+        >>> cluster_auth_mode({"RAY_AUTH_TOKEN": "0" * 32})
+        'token'
+        >>> cluster_auth_mode({"RAY_AUTH_MODE": "disabled", "RAY_AUTH_TOKEN": "0" * 32}) is None
+        True
+    """
+    env = os.environ if env is None else env
+    if AUTH_MODE in env:
+        return None
+    default = os.path.join(os.path.expanduser("~"), ".ray", "auth_token")
+    has_token = bool(env.get("RAY_AUTH_TOKEN")) or os.path.isfile(
+        env.get("RAY_AUTH_TOKEN_PATH") or default
+    )
+    return "token" if has_token else None
+
+
 def run_sweep(
     spec: SweepSpec,
     out: str | os.PathLike[str],
@@ -157,7 +186,17 @@ def run_sweep(
     Raises:
         ConfigError: A trial folder planned with other settings (see :func:`check_planned`),
             or a recorded trial that differs from the plan.
+        ClusterError: ``address`` given and Ray refused the connection (for example a
+            different ``RAY_AUTH_MODE`` from the cluster's).
     """
+    if address is not None and (mode := cluster_auth_mode()) is not None:
+        os.environ[AUTH_MODE] = mode
+        if "ray" in sys.modules:  # Ray read its configuration at import: read it again
+            from ray._raylet import Config
+
+            Config.initialize("")
+        echo(f"connecting to {address} with Ray token authentication ({AUTH_MODE}={mode}, as "
+             f"`ray start` chose with a token at hand; {AUTH_MODE}=disabled opts out)")  # fmt: skip
     import ray
 
     out = os.fspath(out)
@@ -189,7 +228,15 @@ def run_sweep(
         ray.init(num_cpus=limit, include_dashboard=False, log_to_driver=False,
                  configure_logging=False)  # fmt: skip
     else:
-        ray.init(address=address, log_to_driver=False, configure_logging=False)
+        try:
+            ray.init(address=address, log_to_driver=False, configure_logging=False)
+        except ConnectionError as exc:
+            raise ClusterError(
+                f"run_sweep(address={address!r}): could not connect to the Ray cluster ({exc}). "
+                "Expected the address that `ray start --head` printed, and the same "
+                f"{AUTH_MODE} (token or disabled) as the cluster's nodes; got "
+                f"{AUTH_MODE}={os.environ.get(AUTH_MODE, '(unset)')}."
+            ) from None
         limit = max_parallel or max(1, int(ray.cluster_resources().get("CPU", 1)))
     task = ray.remote(num_cpus=1, max_retries=0)(run_trial)
     running: dict[Any, Trial] = {}

@@ -2,14 +2,19 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
+import signal
+import socket
 import subprocess
 import sys
+import tempfile
+import uuid
 
 import pytest
 
 from pbrl_gym.cli import main
 from pbrl_gym.sweep import load_sweep, parse_sweep, plan_trials, trial_status
-from pbrl_gym.sweep.runner import free_cores, run_sweep
+from pbrl_gym.sweep.runner import cluster_auth_mode, free_cores, run_sweep
 
 TINY = {"steps": 200, "hidden": 16, "batch": 16, "segment_length": 10, "max_feedback": 10,
         "reward_updates": 5, "eval_episodes": 1, "eval_every": 100, "rerun": False}  # fmt: skip
@@ -83,3 +88,60 @@ def test_quick_start_example_runs_and_reports(tmp_path):
     assert "| all | star | 2 x 2 |" in res.stdout
     assert len(load_sweep("examples/sweep.toml").seeds) == 2
     assert (out / "report" / "curves.png").exists() and (out / "report" / "scores.png").exists()
+
+
+def test_cluster_auth_mode_follows_ray_starts_rule(tmp_path):
+    token = tmp_path / "token"
+    assert cluster_auth_mode({"RAY_AUTH_TOKEN_PATH": str(token)}) is None  # no token file
+    token.write_text("f" * 32)
+    assert cluster_auth_mode({"RAY_AUTH_TOKEN_PATH": str(token)}) == "token"
+    assert cluster_auth_mode({"RAY_AUTH_TOKEN": "f" * 32}) == "token"
+    assert cluster_auth_mode({"RAY_AUTH_MODE": "disabled", "RAY_AUTH_TOKEN": "f" * 32}) is None
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.mark.slow
+def test_sweep_runs_on_a_cluster_started_with_ray_start(tmp_path):
+    # A head node of its own (ray start), with Ray's token authentication on as `ray start`
+    # turns it on when a token is at hand, and the sweep pointed at it with --address.
+    token = tmp_path / "auth_token"
+    token.write_text(uuid.uuid4().hex)
+    env = {k: v for k, v in os.environ.items() if not k.startswith("RAY_")}
+    env.update(RAY_AUTH_TOKEN_PATH=str(token), RAY_GRACEFUL_SHUTDOWN_DRAIN_TIMEOUT_S="0",
+               PYTHONPATH=os.getcwd())  # fmt: skip
+    port, temp = _free_port(), tempfile.mkdtemp(prefix="ray")  # short: Ray's socket paths
+    ray_cli = os.path.join(os.path.dirname(sys.executable), "ray")
+    head = subprocess.Popen(
+        [ray_cli, "start", "--head", "--block", f"--port={port}", "--num-cpus=1",
+         "--include-dashboard=false", "--disable-usage-stats", f"--temp-dir={temp}"],
+        env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True,
+    )  # fmt: skip
+    sweep = tmp_path / "s.toml"
+    flags = "\n".join(f"{k} = {json.dumps(v)}" for k, v in TINY.items())
+    sweep.write_text(f'seeds = [0]\nalgos = ["sac-true"]\n[flags]\n{flags}\n'
+                     '[[tasks]]\nenv = "Pendulum-v1"\n')  # fmt: skip
+    argv = [sys.executable, "-m", "pbrl_gym.cli", "sweep", str(sweep), "--out",
+            str(tmp_path / "out"), "--address", f"127.0.0.1:{port}", "--poll", "2"]  # fmt: skip
+    try:
+        off = subprocess.run(argv, env={**env, "RAY_AUTH_MODE": "disabled"}, capture_output=True,
+                             text=True, timeout=240)  # fmt: skip
+        res = subprocess.run(argv, env=env, capture_output=True, text=True, timeout=240)
+    finally:
+        os.killpg(head.pid, signal.SIGTERM)
+        try:
+            head.wait(timeout=60)
+        except subprocess.TimeoutExpired:
+            os.killpg(head.pid, signal.SIGKILL)
+        shutil.rmtree(temp, ignore_errors=True)
+    assert off.returncode == 2, off.stdout[-2000:] + off.stderr[-2000:]
+    assert "pbrl-gym sweep: error: run_sweep(address=" in off.stderr
+    assert "got RAY_AUTH_MODE=disabled" in off.stderr
+    assert res.returncode == 0, res.stdout[-2000:] + res.stderr[-2000:]
+    assert "with Ray token authentication (RAY_AUTH_MODE=token" in res.stdout
+    assert "finished 1 trials, 0 were done before, 0 failed" in res.stdout
+    assert (tmp_path / "out" / "Pendulum-v1" / "sac-true" / "seed-0" / "eval.json").exists()

@@ -130,8 +130,10 @@ def _save_checkpoint(agent: Any, out: str, log: _RunLogger) -> None:
     """Save ``checkpoint.pt`` and record the step and the metrics written so far beside it."""
     agent.save(os.path.join(out, "checkpoint.pt"))
     log.file.flush()
-    with open(os.path.join(out, CHECKPOINT_MARK), "w", encoding="utf-8") as f:
+    mark = os.path.join(out, CHECKPOINT_MARK)
+    with open(mark + ".tmp", "w", encoding="utf-8") as f:  # replaced whole, as checkpoint.pt is
         json.dump({"num_steps": int(agent.num_steps), "metrics_bytes": log.file.tell()}, f)
+    os.replace(mark + ".tmp", mark)
 
 
 def _save_snapshot(agent: Any, out: str) -> None:

@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import os
 from typing import Any
+
+import torch
 
 from pbrl_gym.config import PreferenceConfig
 from pbrl_gym.pairs import PairBatch
@@ -104,8 +107,35 @@ class PreferenceAPI:
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         """Restore what :meth:`state_dict` returned (recorded segments only from an env with
-        the same number of sub-envs and buffer size)."""
+        the same number of sub-envs and buffer size).
+
+        Raises:
+            StoreError: A state saved from an env with other spaces, segment length or reward
+                ensemble.
+        """
         self.session.load_state_dict(state)
+
+    def save(self, path: str | os.PathLike[str]) -> None:
+        """Write :meth:`state_dict` (the trained reward model, the labelled pairs, the recorded
+        segments) to ``path`` with ``torch.save``, through a temporary file, so a crash never
+        leaves half a file."""
+        tmp = f"{os.fspath(path)}.tmp"
+        torch.save(self.state_dict(), tmp)
+        os.replace(tmp, path)
+
+    def load(self, path: str | os.PathLike[str]) -> None:
+        """Restore a file written by :meth:`save` into this env.
+
+        The file holds NumPy arrays besides tensors, so it is read with
+        ``torch.load(weights_only=False)``, which can run code from the file: load only files
+        you trust (your own).
+
+        Raises:
+            FileNotFoundError: If ``path`` does not exist.
+            StoreError: A file saved from an env with other spaces, segment length or reward
+                ensemble.
+        """
+        self.load_state_dict(torch.load(path, weights_only=False))
 
 
 def find_preference_env(env: Any) -> PreferenceAPI | None:

@@ -29,6 +29,7 @@ import torch
 
 from pbrl_gym.config import PreferenceConfig
 from pbrl_gym.ensemble import EnsembleMLP
+from pbrl_gym.errors import StoreError
 from pbrl_gym.inference import EnsembleInference
 from pbrl_gym.losses import pmr_loss, pseudo_label_loss
 from pbrl_gym.pairs import PairBatch, step_features
@@ -397,7 +398,21 @@ class RewardModel:
         }
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
-        """Restore what :meth:`state_dict` returned."""
+        """Restore what :meth:`state_dict` returned.
+
+        Raises:
+            StoreError: If the saved networks have other shapes (another env's features, or
+                another ensemble size or width).
+        """
+        mine = {k: tuple(v.shape) for k, v in self.net.state_dict().items()}
+        saved = {k: tuple(v.shape) for k, v in state["net"].items()}
+        if saved != mine:
+            raise StoreError(
+                f"RewardModel.load_state_dict: the saved ensemble's weights have shapes {saved}; "
+                f"this model's are {mine} ({self.in_dim} features per step, "
+                f"{self.config.ensemble_size} members, hidden {self.config.reward_hidden_sizes})."
+                " Load it into an env with the same spaces and reward settings."
+            )
         self.net.load_state_dict(state["net"])
         self.optimizer.load_state_dict(state["optimizer"])
         self._gen.set_state(state["generator"])

@@ -19,7 +19,7 @@ import numpy as np
 from gymnasium import spaces
 
 from pbrl_gym.config import PreferenceConfig
-from pbrl_gym.errors import ConfigError, FeedbackError, QueryError, SpaceError
+from pbrl_gym.errors import ConfigError, FeedbackError, QueryError, SpaceError, StoreError
 from pbrl_gym.pairs import PairBatch, check_labels, step_features
 from pbrl_gym.reward_model import RewardModel
 from pbrl_gym.sampling import (
@@ -94,6 +94,8 @@ class PreferenceSession:
         self.rng = np.random.default_rng(seed)
         self._terminal_rng = np.random.default_rng(None if seed is None else (seed, 1))
         signature = space_signature(observation_space, action_space)
+        self.signature = signature
+        """Both spaces as text (:func:`~pbrl_gym.spaces.space_signature`)."""
         self.source = f"{signature}|T={config.segment_length}|{uuid.uuid4().hex}"
         """What this session's query batches carry as :attr:`PairBatch.source`."""
         self._callbacks: list[RewardCallback] = []
@@ -403,6 +405,8 @@ class PreferenceSession:
         """Reward model, labelled pairs, recorded segments, counters and RNG state."""
         pairs = self.pairs()
         return {
+            "spaces": self.signature,
+            "segment_length": self.config.segment_length,
             "reward_model": self.reward_model.state_dict(),
             "pairs": {k: v for k, v in vars(pairs).items() if k != "source"},
             "num_queries": self.num_queries,
@@ -418,7 +422,20 @@ class PreferenceSession:
 
         The recorded segments are restored when the saved env had the same number of sub-envs
         and buffer size; otherwise (a single env's state loaded into a vector env, say) this
-        env keeps its own, and the reward model, labels and counters move over."""
+        env keeps its own, and the reward model, labels and counters move over.
+
+        Raises:
+            StoreError: If the state was saved from an env with other spaces, another
+                segment length or another reward ensemble; nothing is changed then.
+        """
+        saved = (state.get("spaces", self.signature), state.get("segment_length"))
+        if saved[0] != self.signature or saved[1] not in (None, self.config.segment_length):
+            raise StoreError(
+                f"{self.who}.load_state_dict: the state was saved from an env with "
+                f"{saved[0]} and segment_length={saved[1]}; this env has {self.signature} and "
+                f"segment_length={self.config.segment_length}. Load it into an env with the "
+                "same spaces and segment length."
+            )
         self.reward_model.load_state_dict(state["reward_model"])
         pairs = PairBatch(**state["pairs"])
         self._pairs = [pairs] if len(pairs) else []

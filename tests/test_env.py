@@ -5,6 +5,7 @@ import math
 import gymnasium as gym
 import numpy as np
 import pytest
+import torch
 from gymnasium.utils.env_checker import check_env
 
 from pbrl_gym import (
@@ -14,6 +15,7 @@ from pbrl_gym import (
     QueryError,
     ScriptedTeacher,
     SpaceError,
+    StoreError,
 )
 from tests.helpers import GenericTestEnv, LineWorld
 
@@ -401,3 +403,51 @@ def test_rendering_leaves_no_egl_tracebacks_at_interpreter_exit():
                          timeout=120, env=run_env)  # fmt: skip
     assert out.returncode == 0 and "(32, 32, 3)" in out.stdout, out.stderr
     assert "Exception ignored" not in out.stderr and "Traceback" not in out.stderr, out.stderr
+
+
+def _trained(env_id="Pendulum-v1", **kw):
+    env = small(gym.make(env_id), teacher=ScriptedTeacher(), feedback_every=40, max_feedback=8,
+                queries_per_feedback=4, **kw)  # fmt: skip
+    run(env, 90)
+    assert env.num_feedback == 8
+    return env
+
+
+def test_save_and_load_carry_the_learned_reward_and_the_labels(tmp_path):
+    env = _trained()
+    path = tmp_path / "prefs.pt"
+    env.save(path)
+    assert path.exists() and not (tmp_path / "prefs.pt.tmp").exists()
+    other = small(gym.make("Pendulum-v1"), seed=5)
+    obs = np.random.default_rng(0).uniform(-1, 1, (20, 3)).astype(np.float32)
+    act = np.random.default_rng(1).uniform(-2, 2, (20, 1)).astype(np.float32)
+    assert not np.allclose(other.reward_model.predict(obs, act), env.reward_model.predict(obs, act))
+    other.load(path)
+    np.testing.assert_array_equal(
+        other.reward_model.predict(obs, act), env.reward_model.predict(obs, act)
+    )
+    assert other.num_feedback == 8
+    np.testing.assert_array_equal(other.preference_data().labels, env.preference_data().labels)
+
+
+@pytest.mark.parametrize(
+    "make, match",
+    [
+        (lambda: small(gym.make("CartPole-v1")), r"saved from an env with observation_space=Box"),
+        (lambda: small(gym.make("Pendulum-v1"), segment_length=6), r"segment_length=5; this env"),
+        (
+            lambda: small(gym.make("Pendulum-v1"), ensemble_size=2),
+            r"RewardModel.load_state_dict: the saved ensemble's weights have shapes",
+        ),  # fmt: skip
+    ],
+)
+def test_a_state_that_does_not_fit_is_refused_and_changes_nothing(tmp_path, make, match):
+    path = tmp_path / "prefs.pt"
+    _trained().save(path)
+    env = make()
+    before = [p.detach().clone() for p in env.reward_model.net.parameters()]
+    with pytest.raises(StoreError, match=match):
+        env.load(path)
+    assert env.num_feedback == 0
+    after = env.reward_model.net.parameters()
+    assert all(torch.equal(a, b) for a, b in zip(before, after, strict=True))

@@ -4,6 +4,9 @@ VENV ?= .venv
 BIN := $(VENV)/bin
 export MUJOCO_GL ?= egl
 export PYOPENGL_PLATFORM ?= egl
+# Where torch comes from: empty is pip's configured index; on Linux, where PyPI serves the CUDA
+# build, `make TORCH_INDEX=https://download.pytorch.org/whl/cpu install` takes the CPU one.
+TORCH_INDEX ?=
 
 .PHONY: install train demo test test-all lint bench
 
@@ -11,7 +14,7 @@ export PYOPENGL_PLATFORM ?= egl
 $(VENV)/.installed: pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade pip
-	$(BIN)/python -m pip install -q torch==2.13.0
+	$(BIN)/python -m pip install -q torch==2.13.0 $(if $(TORCH_INDEX),--index-url $(TORCH_INDEX))
 	$(BIN)/python -m pip install -q -e '.[all]'
 	touch $@
 

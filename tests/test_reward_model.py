@@ -68,7 +68,8 @@ def test_members_are_independent_and_batched():
     x[:, -1] = 0.0  # not absorbing
     r = model.member_rewards(x)
     assert r.shape == (4, 7) and not np.allclose(r[0], r[1])
-    assert (np.abs(r) <= 2).all()  # tanh outputs in [-1, 1], shifted by the absorbing reward
+    raw = r + model.absorbing_reward[:, None]  # tanh outputs, before the absorbing shift
+    assert (np.abs(raw) <= 1).all() and not np.allclose(raw, r)
     mean, std = model.predict(x[:, :3], x[:, 3:5], return_std=True)
     np.testing.assert_allclose(mean, r.mean(0), rtol=1e-6)
     np.testing.assert_allclose(std, r.std(0), rtol=1e-5)

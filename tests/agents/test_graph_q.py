@@ -91,9 +91,8 @@ def test_partial_coverage_lower_bounds_q_star(seed):
     np.testing.assert_array_equal(M, allowed)
     q_star = _q_star(P, R)
     assert np.all(Q[M] <= q_star[M] + 1e-7)
-    # it is the in-sample fixed point, and strictly below Q* wherever an optimal action is missing
+    # it is the in-sample fixed point (strictly below Q*: the test after this one)
     np.testing.assert_allclose(Q[M], _q_star(P, R, allowed)[M], atol=1e-8)
-    assert (Q[M] < q_star[M] - 1e-6).any() or np.allclose(Q[M], q_star[M])
 
 
 def test_lower_bound_is_strict_when_best_action_unseen():

@@ -178,7 +178,7 @@ def test_relabel_changes_rewards_after_feedback():
     assert not np.allclose(before, after)
 
 
-def test_checkpoint_resume_matches_uninterrupted_run(tmp_path):
+def test_checkpoint_resume_keeps_what_the_uninterrupted_run_had_at_that_step(tmp_path):
     straight = STAR(_env(), _cfg(STAR), seed=0).learn(260)
     first = STAR(_env(), _cfg(STAR), seed=0).learn(180)
     path = tmp_path / "ckpt.pt"
@@ -190,8 +190,20 @@ def test_checkpoint_resume_matches_uninterrupted_run(tmp_path):
     obs = np.zeros((4, 3), np.float32)
     np.testing.assert_array_equal(resumed.predict(obs), first.predict(obs))
     resumed.learn(260)
+    # Up to the checkpoint the resumed run holds exactly the straight run's data: replay rows,
+    # labelled pairs and their labels. The simulator's mid-episode state is not in a
+    # checkpoint, so at step 180 a new episode starts and the two runs part.
+    for name in ("obs", "act", "next_obs"):
+        np.testing.assert_array_equal(
+            getattr(resumed.replay, name)[:180], getattr(straight.replay, name)[:180]
+        )
+    assert not np.array_equal(resumed.replay.obs[180], straight.replay.obs[180])
+    mine, theirs = resumed.pref_env.preference_data(), straight.pref_env.preference_data()
+    np.testing.assert_array_equal(mine.obs0[:10], theirs.obs0[:10])
+    np.testing.assert_array_equal(mine.labels[:10], theirs.labels[:10])
     # labels are not spent twice: the resumed run asked exactly what the straight run asked
     assert resumed.pref_env.num_queries == straight.pref_env.num_queries == 20
+    assert resumed.pref_env.num_feedback == straight.pref_env.num_feedback == 20
     assert resumed.num_steps == 260
 
 

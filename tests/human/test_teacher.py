@@ -116,11 +116,16 @@ def test_teacher_needs_a_preference_env(tmp_path):
         WebTeacherConfig(overlap=2)
 
 
-def test_without_a_web_teacher_nothing_is_recorded(tmp_path):
+def test_without_a_web_teacher_nothing_is_recorded(tmp_path, monkeypatch):
     from pbrl_gym import ScriptedTeacher
 
+    monkeypatch.chdir(tmp_path)  # a queue or clip written to a relative path would land here
     env = _env(ScriptedTeacher(), feedback_every=10)
+    renders = []
+    inner_render = env.env.render
+    monkeypatch.setattr(env.env, "render", lambda: renders.append(1) or inner_render())
     assert env.step_hook is None
     _steps(env, 25)
     assert env.num_feedback == 6
+    assert env.step_hook is None and renders == []  # no state recorded, no frame drawn
     assert list(tmp_path.iterdir()) == []

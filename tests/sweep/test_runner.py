@@ -58,11 +58,19 @@ def test_sweep_runs_on_ray_skips_done_trials_and_resumes_stopped_ones(tmp_path):
     assert lines[-1].startswith("done 4, running 0, left 0 | 800/800 steps (100%)")
     log = (tmp_path / trials[0].trial_id / "train.log").read_text()
     assert log.startswith("$ pbrl-gym train --env Pendulum-v1 --algo sac-true --seed 0")
-    # A stopped trial (its last checkpoint at step 100, no eval.json) resumes; done ones skip.
+    # A stopped trial resumes from its checkpoint; done ones skip. To stop one at its step-100
+    # checkpoint, train it again for 100 steps (at 100 and 200 steps the scaled schedule and so
+    # the agent's configuration are the same, checked below) and plan it for 200.
     stopped = trials[3]
     folder = tmp_path / stopped.trial_id
-    first_eval = json.loads((folder / "eval.json").read_text())
+    planned = json.loads((folder / "config.json").read_text())
+    assert main([*stopped.argv(), "--steps", "100"]) == 0
+    config = json.loads((folder / "config.json").read_text())
+    assert config["agent_config"] == planned["agent_config"] and config["spec"]["steps"] == 100
+    config["spec"]["steps"] = 200
+    (folder / "config.json").write_text(json.dumps(config))
     os.remove(folder / "eval.json")
+    assert json.loads((folder / "checkpoint.json").read_text())["num_steps"] == 100
     again = run_sweep(spec, tmp_path, max_parallel=1, echo=lines.append, poll_s=2)
     assert again.done == [stopped.trial_id] and len(again.skipped) == 3
     assert (
@@ -70,7 +78,10 @@ def test_sweep_runs_on_ray_skips_done_trials_and_resumes_stopped_ones(tmp_path):
         in (folder / "train.log").read_text()
     )
     assert json.loads((folder / "config.json").read_text())["resumes"] == 1
-    assert set(json.loads((folder / "eval.json").read_text())) == set(first_eval)
+    assert json.loads((folder / "eval.json").read_text())["steps"] == 200
+    rows = [json.loads(line) for line in (folder / "metrics.jsonl").read_text().splitlines()]
+    evals = [r["step"] for r in rows if r["event"] == "eval"]
+    assert evals == [100, 200]  # step 100 from before the stop, once; 200 from the resumed run
 
 
 @pytest.mark.slow

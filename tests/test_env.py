@@ -227,17 +227,18 @@ def test_semi_supervised_reward_learning_trains_on_recorded_segments(tmp_path):
     with pytest.raises(ConfigError, match="crop_steps=5 leaves nothing of segments of 5 steps"):
         small(gym.make("Pendulum-v1"), crop_steps=5)
     store = tmp_path / "labels.sqlite"
+    # A threshold of 0.6 that some recorded pairs pass after 10 labels (at 0.9 none does yet).
     env = small(gym.make("Pendulum-v1"), teacher=ScriptedTeacher(seed=0), crop_steps=2,
-                pseudo_label_threshold=0.9, store=store)  # fmt: skip
+                pseudo_label_threshold=0.6, store=store)  # fmt: skip
     assert env.reward_model.config.crop_steps == 2
     run(env, 100)
     info = env.request_feedback(10)
-    assert 0.0 <= info["pseudo_labelled"] <= 1.0 and info["num_feedback"] == 10
+    assert 0.0 < info["pseudo_labelled"] <= 1.0 and info["num_feedback"] == 10
     env.close()
     # Reopened on its store before any step, the model retrains with the labelled segments
     # re-paired as the unlabelled ones.
-    again = small(gym.make("Pendulum-v1"), pseudo_label_threshold=0.9, store=store)
-    assert again.num_feedback == 10 and "pseudo_labelled" in again.session.last_train_info
+    again = small(gym.make("Pendulum-v1"), pseudo_label_threshold=0.6, store=store)
+    assert again.num_feedback == 10 and again.session.last_train_info["pseudo_labelled"] > 0
     again.close()
 
 

@@ -150,9 +150,9 @@ def train_offline(
     outdir = Path(out) if out is not None else None
     if outdir is not None:
         outdir.mkdir(parents=True, exist_ok=True)
+    rcfg = reward_config or PreferenceConfig()
     if algo in _PREFERENCE_ALGOS:
         pairs = _labels(ds, labels, feedback, segment_length, teacher, seed)
-        rcfg = reward_config or PreferenceConfig()
         if algo == "mr":
             rcfg = replace(rcfg, margin=0.0)
         if outdir is not None:
@@ -197,7 +197,7 @@ def train_offline(
             "dataset": ds.dataset_id, "algo": algo, "labels": str(labels)
             if not isinstance(labels, LabelledPairs) else "pairs", "feedback": feedback,
             "steps": steps, "seed": seed, "segment_length": segment_length,
-            "reward_config": asdict(reward_config or PreferenceConfig()),
+            "reward_config": asdict(rcfg),  # as the reward model was trained (mr: margin 0)
             "agent_config": cfg.to_dict(), "reward_scale": scale,
         }  # fmt: skip
         (outdir / "config.json").write_text(json.dumps(config, indent=2, default=str))

@@ -127,7 +127,15 @@ def test_state_dict_roundtrip():
     other = ReplayBuffer(2, 1, 10)
     other.load_state_dict(buf.state_dict())
     assert other.size == 4 and np.array_equal(other.next_act, buf.next_act)
-    other.add(np.zeros(2), [9.0], 0.0, np.ones(2), terminated=False, truncated=False)
+    # The loaded buffer goes on exactly as the original: the next transition lands in the same
+    # slot and links to the open episode's last step the same way.
+    for b in (buf, other):
+        b.add(np.zeros(2), [9.0], 0.0, np.ones(2), terminated=False, truncated=False)
+    assert other.size == buf.size == 5 and other.pos == buf.pos == 5
+    fields = ("obs", "act", "reward", "true_reward", "next_obs", "next_act", "next_valid",
+              "terminated", "truncated")  # fmt: skip
+    for name in fields:
+        np.testing.assert_array_equal(getattr(other, name), getattr(buf, name), err_msg=name)
     with pytest.raises(ConfigError, match="capacity"):
         ReplayBuffer(2, 1, 11).load_state_dict(buf.state_dict())
 

@@ -5,6 +5,7 @@ import json
 import numpy as np
 import pytest
 
+import agents.offline.train as offline_train
 from agents.offline import OfflineConfig, load_minari, train_offline
 from agents.offline.labels import load_jsonl, open_store
 from pbrl_gym import PreferenceConfig
@@ -71,7 +72,7 @@ def test_cli_train_offline_and_its_errors(pendulum_id, tmp_path, capsys):
 
 
 def test_cli_reward_flags_reach_the_reward_model_and_are_refused_where_unused(
-    pendulum_id, tmp_path, capsys
+    pendulum_id, tmp_path, capsys, monkeypatch
 ):
     rc = main(["train-offline", "--dataset", pendulum_id, "--algo", "star", "--steps", "2",
                "--feedback", "8", "--segment-length", "50", "--batch-size", "16",
@@ -82,6 +83,21 @@ def test_cli_reward_flags_reach_the_reward_model_and_are_refused_where_unused(
     reward = json.loads((tmp_path / "r" / "config.json").read_text())["reward_config"]
     assert (reward["margin"], reward["ensemble_size"], reward["reward_updates"]) == (0.0, 2, 3)
     assert reward["reward_hidden_sizes"] == [16, 8] and reward["reward_lr"] == 3e-4
+    capsys.readouterr()
+    # The model itself was trained with them; MR at margin 0 (the default config has 0.05).
+    fitted = []
+    real_fit = offline_train.fit_reward
+    monkeypatch.setattr(offline_train, "fit_reward",
+                        lambda *a, **k: fitted.append(a[2]) or real_fit(*a, **k))  # fmt: skip
+    rc = main(["train-offline", "--dataset", pendulum_id, "--algo", "mr", "--steps", "2",
+               "--feedback", "8", "--segment-length", "50", "--batch-size", "16",
+               "--eval-episodes", "0", "--ensemble-size", "2", "--reward-updates", "3",
+               "--out", str(tmp_path / "m")])  # fmt: skip
+    assert rc == 0, capsys.readouterr().err
+    (used,) = fitted
+    assert (used.margin, used.ensemble_size, used.reward_updates) == (0.0, 2, 3)
+    saved = json.loads((tmp_path / "m" / "config.json").read_text())["reward_config"]
+    assert saved["margin"] == 0.0 and saved["ensemble_size"] == 2
     capsys.readouterr()
     rc = main(["train-offline", "--dataset", pendulum_id, "--algo", "iql", "--margin", "0.1",
                "--out", str(tmp_path / "x")])  # fmt: skip

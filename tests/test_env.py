@@ -110,6 +110,23 @@ def test_disagreement_sampler_picks_the_most_disputed_candidates():
     assert std(b).min() >= np.quantile(std(uniform), 0.7)
 
 
+def test_entropy_sampler_picks_the_most_uncertain_candidates():
+    from pbrl_gym.reward_model import step_features
+    from pbrl_gym.sampling import entropy_score
+
+    env = small(gym.make("Pendulum-v1"), ensemble_size=5)
+    run(env, 100)
+
+    def entropy(batch):
+        return entropy_score(env.reward_model.pair_probabilities(
+            step_features(batch.obs0, batch.act0, batch.absorbing0),
+            step_features(batch.obs1, batch.act1, batch.absorbing1),
+        ))  # fmt: skip
+
+    picked, uniform = env.query(5, sampler="entropy"), env.query(200, sampler="uniform")
+    assert entropy(picked).min() >= np.quantile(entropy(uniform), 0.7)
+
+
 def test_give_feedback_validates_labels_and_skips_nan():
     env = small(gym.make("Pendulum-v1"))
     run(env, 50)

@@ -8,7 +8,7 @@ import pytest
 
 from pbrl_gym import PreferenceEnv
 from pbrl_gym.reward_model import step_features
-from pbrl_gym.sampling import SAMPLERS, UNIFORM_SHARE, pick_candidates
+from pbrl_gym.sampling import SAMPLERS, UNIFORM_SHARE, entropy_score, pick_candidates
 
 
 def test_every_sampler_has_a_uniform_share():
@@ -81,3 +81,9 @@ def test_recent_sampler_pairs_the_last_feedback_interval_with_the_whole_store():
     assert (np.diff(scores) <= 1e-12).all()  # the most disputed first, as "disagreement"
     session.config = dataclasses.replace(session.config, feedback_every=None)  # 5000 steps
     assert env.query(30, sampler="recent").segment_ids0.min() < 300
+
+
+def test_entropy_score_is_the_members_mean_binary_entropy():
+    probs = np.array([[0.5, 0.9, 1.0], [0.5, 0.1, 1.0]])  # (M=2, N=3)
+    h = -(0.9 * np.log(0.9) + 0.1 * np.log(0.1))
+    np.testing.assert_allclose(entropy_score(probs), [np.log(2), h, 0.0], atol=1e-5)

@@ -39,4 +39,6 @@ def test_margin_bounds_the_learned_return_gap(pendulum_id):
         r0 = r[pairs.starts0[:, None] + steps].sum(1)
         r1 = r[pairs.starts1[:, None] + steps].sum(1)
         gaps[margin] = float(np.abs(r1 - r0).mean())
-    assert gaps[0.2] < gaps[0.0]  # PMR (Eq. (7)) keeps the gap near log(0.8 / 0.2) = 1.39
+    # PMR (Eq. (7)) bounds a labelled pair's gap by log(0.8 / 0.2) = 1.39 at its optimum (here a
+    # mean of 1.01); plain Bradley-Terry lets it grow (6.90)
+    assert gaps[0.2] < np.log(0.8 / 0.2) + 0.3 and gaps[0.0] > 3 * gaps[0.2]

@@ -110,9 +110,10 @@ def test_n_step_targets_reach_the_critics_and_not_q_xi_or_pretraining():
     assert all("discount" not in b for b in pre)  # pre-training: one-step entropy reward
     assert post and all("discount" in b for b in post)
     gamma = agent.backbone.cfg.gamma
-    assert {round(float(d), 6) for b in post for d in b["discount"]} <= {
-        round(gamma**k, 6) for k in (1, 2, 3)
-    }
+    discounts = [round(float(d), 6) for b in post for d in b["discount"]]
+    assert set(discounts) <= {round(gamma**k, 6) for k in (1, 2, 3)}
+    # 3 steps ahead except where an episode ends sooner (shorter at its end)
+    assert max(set(discounts), key=discounts.count) == round(gamma**3, 6)
     assert seen["xi"] and all("discount" not in b for b in seen["xi"])
     with pytest.raises(ConfigError, match="n_step=0: expected >= 1"):
         TD3Config(n_step=0)

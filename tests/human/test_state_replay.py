@@ -85,10 +85,15 @@ def test_frames_are_recorded_for_envs_without_a_restorable_state():
 def test_recorder_refuses_overwritten_steps():
     env = gym.make("pbrl/Sokoban-Push-5x5-1-v0")
     env.reset(seed=0)
-    rec = StepRecorder(state_adapter(env), capacity=3)
-    for t in range(5):
+    adapter = state_adapter(env)
+    rec = StepRecorder(adapter, capacity=3)
+    grids = []
+    for t, action in enumerate([0, 1, 2, 3, 1]):  # moves change the grid between records
         rec.record(t)
-    assert rec.states(2, 3).shape == (3, 25)
+        grids.append(adapter.capture())
+        env.step(action)
+    assert len({g.tobytes() for g in grids}) > 1
+    np.testing.assert_array_equal(rec.states(2, 3), np.stack(grids[2:]))  # the newest three
     with pytest.raises(QueryError, match=r"states\(1, 3\): steps no longer recorded"):
         rec.states(1, 3)
     with pytest.raises(ConfigError, match="capacity >= 1"):

@@ -17,6 +17,7 @@ Example:
 from __future__ import annotations
 
 import json
+import re
 from dataclasses import dataclass, field, fields, replace
 from typing import Any
 
@@ -176,6 +177,21 @@ class TrainSpec:
         if self.teacher not in ("scripted", "web"):
             raise ConfigError(
                 f"TrainSpec: expected teacher 'scripted' or 'web'; got {self.teacher!r}."
+            )
+        positive = {"hidden": self.hidden, "batch": self.batch, "eval_every": self.eval_every,
+                    "threads": self.threads}  # fmt: skip
+        for name, value in positive.items():
+            if value is not None and (isinstance(value, bool) or not isinstance(value, int)
+                                      or value < 1):  # fmt: skip
+                raise ConfigError(
+                    f"TrainSpec: expected {name} >= 1"
+                    f"{'' if name == 'threads' else ' or unset'}; got {name}={value!r}."
+                )
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
+            raise ConfigError(f"TrainSpec: expected seed >= 0; got seed={self.seed!r}.")
+        if not re.fullmatch(r"cpu|cuda(:\d+)?|mps", self.device):
+            raise ConfigError(
+                f"TrainSpec: expected device 'cpu', 'cuda', 'cuda:N' or 'mps'; got {self.device!r}."
             )
         if self.steps < 1 or self.eval_episodes < 1:
             raise ConfigError(

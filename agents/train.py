@@ -31,6 +31,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
+import pickle
 import resource
 import sys
 import time
@@ -55,7 +56,7 @@ from agents.spec import (
     saved_spec,
     schedule_for,
 )
-from pbrl_gym.errors import ConfigError, FeedbackError
+from pbrl_gym.errors import ConfigError, FeedbackError, PbRLError
 
 __all__ = ["TrainSpec", "ALGOS", "saved_spec", "schedule_for", "train"]
 
@@ -151,8 +152,14 @@ def _drop_rows_after_checkpoint(out: str, num_steps: int) -> None:
     mark_path, metrics = os.path.join(out, CHECKPOINT_MARK), os.path.join(out, "metrics.jsonl")
     if not (os.path.exists(mark_path) and os.path.exists(metrics)):
         return
-    with open(mark_path, encoding="utf-8") as f:
-        mark = json.load(f)
+    try:
+        with open(mark_path, encoding="utf-8") as f:
+            mark = dict(json.load(f))
+    except (ValueError, TypeError) as exc:
+        raise ConfigError(
+            f"--resume {out!r}: {CHECKPOINT_MARK} is damaged ({exc}); it is rewritten at every "
+            "checkpoint, so delete it to resume without trimming metrics.jsonl."
+        ) from None
     size = os.path.getsize(metrics)
     if mark.get("num_steps") != num_steps or size <= mark.get("metrics_bytes", size):
         return
@@ -181,6 +188,19 @@ def _prepare_fresh_run(out: str, overwrite: bool) -> None:
         print(f"{out}: removed the earlier run's {', '.join(stale)} (--overwrite)", file=sys.stderr)
 
 
+def _load_checkpoint(path: str, env: Any, device: str) -> Any:
+    """``registry.load``, with a damaged file named as such."""
+    try:
+        return registry.load(path, env=env, device=device)
+    except PbRLError:
+        raise
+    except (RuntimeError, EOFError, pickle.UnpicklingError, KeyError, AttributeError) as exc:
+        raise registry.CheckpointError(
+            f"--resume: {path} is not a checkpoint pbrl-gym train wrote, or is damaged "
+            f"({type(exc).__name__}: {exc})."
+        ) from None
+
+
 def _resumed_spec(spec: TrainSpec, resume: str) -> tuple[TrainSpec, dict[str, Any]]:
     cfg_path = os.path.join(resume, "config.json")
     if not (os.path.exists(cfg_path) and os.path.exists(os.path.join(resume, "checkpoint.pt"))):
@@ -188,9 +208,22 @@ def _resumed_spec(spec: TrainSpec, resume: str) -> tuple[TrainSpec, dict[str, An
             f"--resume {resume!r}: expected config.json and checkpoint.pt written by "
             "pbrl-gym train in that folder."
         )
-    with open(cfg_path, encoding="utf-8") as f:
-        saved = json.load(f)
-    old = saved_spec(saved)
+    try:
+        with open(cfg_path, encoding="utf-8") as f:
+            saved = json.load(f)
+        old = saved_spec(saved)
+    except ConfigError:
+        raise
+    except (ValueError, KeyError, TypeError, AttributeError) as exc:  # JSON, layout, encoding
+        raise ConfigError(
+            f"--resume {resume!r}: config.json is not one pbrl-gym train wrote, or is damaged "
+            f"({type(exc).__name__}: {exc})."
+        ) from None
+    if spec.steps != TrainSpec.steps and spec.steps < old.steps:
+        raise ConfigError(
+            f"--resume {resume!r}: --steps {spec.steps} is fewer than the run's {old.steps}; a "
+            "resumed run goes on to its planned steps, or to more with a larger --steps."
+        )
     steps = max(spec.steps, old.steps) if spec.steps != TrainSpec.steps else old.steps
     spec = replace(old, out=resume, progress=spec.progress, device=spec.device,
                    threads=spec.threads, steps=steps)  # fmt: skip
@@ -216,6 +249,13 @@ def train(spec: TrainSpec, resume: str | None = None, overwrite: bool = False) -
     if resume is not None:
         spec, saved = _resumed_spec(spec, resume)
     out = spec.out_dir
+    if os.path.exists(out) and not os.path.isdir(out):
+        raise ConfigError(f"--out {out!r}: expected a folder (or a new path); it is a file.")
+    if spec.device.startswith("cuda") and not torch.cuda.is_available():
+        raise ConfigError(
+            f"--device {spec.device}: this torch build sees no CUDA device "
+            f"(torch {torch.__version__}); use --device cpu."
+        )
     torch.set_num_threads(spec.threads)
     os.makedirs(out, exist_ok=True)
     if resume is None:
@@ -227,7 +267,14 @@ def train(spec: TrainSpec, resume: str | None = None, overwrite: bool = False) -
     else:
         filled = saved.get("env_defaults", {})
     env_kwargs = spec.make_kwargs()
-    probe = make_base_env(spec.env, env_kwargs)
+    try:
+        probe = make_base_env(spec.env, env_kwargs)
+    except TypeError as exc:
+        if not env_kwargs:
+            raise
+        raise ConfigError(
+            f"--env-kwargs {json.dumps(env_kwargs)}: {spec.env} does not take them ({exc})."
+        ) from None
     name, overrides = resolve(spec, probe.action_space)
     probe.close()
     pref = preference_config(spec)
@@ -245,7 +292,7 @@ def train(spec: TrainSpec, resume: str | None = None, overwrite: bool = False) -
         eval_env = EpisodeTape(eval_env, every=20, max_frames=50)
     cls = registry.get(name)
     if resume is not None:
-        agent = registry.load(os.path.join(out, "checkpoint.pt"), env=env, device=spec.device)
+        agent = _load_checkpoint(os.path.join(out, "checkpoint.pt"), env, spec.device)
         recording_id = saved.get("recording_id")
         rrd = f"train-resume-{saved.get('resumes', 0) + 1}.rrd"
     else:

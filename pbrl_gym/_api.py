@@ -8,6 +8,7 @@ from typing import Any
 import torch
 
 from pbrl_gym.config import PreferenceConfig
+from pbrl_gym.errors import StoreError
 from pbrl_gym.pairs import PairBatch
 from pbrl_gym.reward_model import RewardModel
 from pbrl_gym.session import PreferenceSession, RewardCallback
@@ -119,6 +120,11 @@ class PreferenceAPI:
         """Write :meth:`state_dict` (the trained reward model, the labelled pairs, the recorded
         segments) to ``path`` with ``torch.save``, through a temporary file, so a crash never
         leaves half a file."""
+        folder = os.path.dirname(os.path.abspath(path))
+        if not os.path.isdir(folder):
+            raise FileNotFoundError(
+                f"save({os.fspath(path)!r}): no folder {folder!r}; create it first"
+            )
         tmp = f"{os.fspath(path)}.tmp"
         torch.save(self.state_dict(), tmp)
         os.replace(tmp, path)
@@ -132,10 +138,19 @@ class PreferenceAPI:
 
         Raises:
             FileNotFoundError: If ``path`` does not exist.
-            StoreError: A file saved from an env with other spaces, segment length or reward
-                ensemble.
+            StoreError: A file that is not one :meth:`save` wrote, or one saved from an env with
+                other spaces, segment length or reward ensemble.
         """
-        self.load_state_dict(torch.load(path, weights_only=False))
+        try:
+            state = torch.load(path, weights_only=False)
+        except FileNotFoundError:
+            raise
+        except Exception as exc:  # noqa: BLE001 - any unreadable file
+            raise StoreError(
+                f"load({os.fspath(path)!r}): expected a file written by save(); it cannot be "
+                f"read ({type(exc).__name__}: {exc})"
+            ) from None
+        self.load_state_dict(state)
 
 
 def find_preference_env(env: Any) -> PreferenceAPI | None:

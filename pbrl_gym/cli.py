@@ -26,6 +26,7 @@ import re
 import sys
 import typing
 from collections.abc import Sequence
+from typing import Any
 
 __all__ = ["main"]
 
@@ -129,6 +130,29 @@ def _add_train_arguments(parser: argparse.ArgumentParser) -> None:
     )
 
 
+#: What ``--resume`` takes from the command line; the rest comes from the run's config.json.
+RESUME_FLAGS = ("steps", "progress", "device", "threads")
+
+
+def _check_resume_flags(
+    args: argparse.Namespace, values: dict[str, Any], settings: dict[str, Any]
+) -> None:
+    """Refuse flags that ``--resume`` would ignore (a resumed run keeps its saved options)."""
+    from agents.train import TrainSpec
+    from pbrl_gym.errors import ConfigError
+
+    defaults = {f.name: f.default for f in dataclasses.fields(TrainSpec) if f.name in values}
+    given = [n for n, v in values.items() if n not in RESUME_FLAGS and v != defaults[n]]
+    given += sorted(settings) + (["overwrite"] if args.overwrite else [])
+    if given:
+        flags = ", ".join("--" + n.replace("_", "-") for n in given)
+        raise ConfigError(
+            f"--resume {args.resume}: a resumed run keeps the options in its config.json and "
+            f"takes only --steps, --progress, --device and --threads; got {flags}. Start a new "
+            "run (another --out) to change them."
+        )
+
+
 def _run_train(args: argparse.Namespace) -> int:
     from agents.spec import AGENT_SETTINGS
     from agents.train import TrainSpec, train
@@ -149,6 +173,8 @@ def _run_train(args: argparse.Namespace) -> int:
     }
     if "reward_hidden_sizes" in preference:
         preference["reward_hidden_sizes"] = tuple(preference["reward_hidden_sizes"])
+    if args.resume is not None:
+        _check_resume_flags(args, values, {**agent, **preference})
     spec = TrainSpec(**values, preference=preference, agent=agent)
     try:
         summary = train(spec, resume=args.resume, overwrite=args.overwrite)

@@ -128,6 +128,29 @@ class PreferenceConfig:
                 f"PreferenceConfig.feedback_every: expected None or an int >= 1; "
                 f"got {self.feedback_every!r}"
             )
+        floats = {
+            "margin": self.margin, "reward_lr": self.reward_lr,
+            "early_stop_accuracy": self.early_stop_accuracy,
+            "pseudo_label_threshold": self.pseudo_label_threshold,
+            "pseudo_label_weight": self.pseudo_label_weight,
+        }  # fmt: skip
+        optional = ("early_stop_accuracy", "pseudo_label_threshold")
+        for name, value in floats.items():
+            if value is None and name in optional:
+                continue
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                none = "None or " if name in optional else ""
+                raise ConfigError(
+                    f"PreferenceConfig.{name}: expected {none}a number; got {value!r} "
+                    f"({type(value).__name__})"
+                )
+        if not isinstance(self.sampler, str):
+            raise ConfigError(f"PreferenceConfig.sampler: expected a name; got {self.sampler!r}")
+        if isinstance(self.reward_hidden_sizes, (int, str)):
+            raise ConfigError(
+                "PreferenceConfig.reward_hidden_sizes: expected a sequence of widths, e.g. "
+                f"(256, 256); got {self.reward_hidden_sizes!r}"
+            )
         check_sampler(self.sampler)
         if self.non_finite not in ("error", "skip"):
             raise ConfigError(
@@ -164,9 +187,9 @@ class PreferenceConfig:
             raise ConfigError(
                 f"PreferenceConfig.pseudo_label_threshold: expected None or (0.5, 1); got {t!r}"
             )
-        if not self.pseudo_label_weight >= 0:
+        if not (self.pseudo_label_weight >= 0 and math.isfinite(self.pseudo_label_weight)):
             raise ConfigError(
-                "PreferenceConfig.pseudo_label_weight: expected >= 0; got "
+                "PreferenceConfig.pseudo_label_weight: expected a finite number >= 0; got "
                 f"{self.pseudo_label_weight!r}"
             )
 
@@ -174,6 +197,21 @@ class PreferenceConfig:
     def field_names(cls) -> tuple[str, ...]:
         """Names of every setting, in declaration order."""
         return tuple(f.name for f in dataclasses.fields(cls))
+
+    @classmethod
+    def resolve(cls, config: Any, overrides: dict[str, Any], who: str) -> PreferenceConfig:
+        """``config`` (None: the defaults) with ``overrides`` applied, for the wrapper ``who``.
+
+        Raises:
+            ConfigError: If ``config`` is not a PreferenceConfig, or for a bad override.
+        """
+        if config is not None and not isinstance(config, cls):
+            hint = " (use PreferenceConfig(**d) or keywords)" if isinstance(config, dict) else ""
+            raise ConfigError(
+                f"{who}: config expected a PreferenceConfig or None; got "
+                f"{type(config).__name__}{hint}"
+            )
+        return (config or cls()).with_overrides(**overrides)
 
     def with_overrides(self, **overrides: Any) -> PreferenceConfig:
         """A copy with some settings replaced.

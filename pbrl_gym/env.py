@@ -87,7 +87,12 @@ class PreferenceEnv(gym.Wrapper, gym.utils.RecordConstructorArgs, PreferenceAPI)
         seed: int | None = None,
         **overrides: Any,
     ) -> None:
-        cfg = (config or PreferenceConfig()).with_overrides(**overrides)
+        if not isinstance(env, gym.Env):
+            raise ConfigError(
+                f"PreferenceEnv wraps a gymnasium.Env; got {type(env).__name__} ({env!r:.60}). "
+                "Make it first, e.g. PreferenceEnv(gym.make('Pendulum-v1'))."
+            )
+        cfg = PreferenceConfig.resolve(config, overrides, "PreferenceEnv")
         gym.utils.RecordConstructorArgs.__init__(
             self, config=cfg, teacher=teacher, store=store, seed=seed
         )

@@ -8,6 +8,7 @@ into :meth:`PreferenceSession.record` calls.
 from __future__ import annotations
 
 import math
+import os
 import time
 import uuid
 import warnings
@@ -74,6 +75,17 @@ class PreferenceSession:
             raise ConfigError(
                 f"{who} got feedback_every={config.feedback_every} but no teacher: automatic "
                 "feedback needs a teacher, e.g. teacher=pbrl_gym.ScriptedTeacher()"
+            )
+        if isinstance(teacher, type):
+            raise ConfigError(
+                f"{who} teacher expected an instance; got the class {teacher.__name__} (write "
+                f"teacher={teacher.__name__}())"
+            )
+        if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int) or seed < 0):
+            raise ConfigError(f"{who} seed expected None or an int >= 0; got {seed!r}")
+        if store is not None and not isinstance(store, (str, os.PathLike)):
+            raise ConfigError(
+                f"{who} store expected a file path (str or Path) or None; got {store!r}"
             )
         if teacher is not None and not isinstance(teacher, Teacher):
             raise ConfigError(
@@ -428,6 +440,15 @@ class PreferenceSession:
             StoreError: If the state was saved from an env with other spaces, another
                 segment length or another reward ensemble; nothing is changed then.
         """
+        needed = ("reward_model", "pairs", "asked", "num_queries", "since_feedback", "rng",
+                  "terminal_rng")  # fmt: skip
+        missing = [k for k in needed if k not in state] if isinstance(state, dict) else needed
+        if missing:
+            what = sorted(state)[:8] if isinstance(state, dict) else type(state).__name__
+            raise StoreError(
+                f"{self.who}.load_state_dict: expected a state written by state_dict() or save(); "
+                f"got {what}, without {list(missing)}."
+            )
         saved = (state.get("spaces", self.signature), state.get("segment_length"))
         if saved[0] != self.signature or saved[1] not in (None, self.config.segment_length):
             raise StoreError(
@@ -436,8 +457,8 @@ class PreferenceSession:
                 f"segment_length={self.config.segment_length}. Load it into an env with the "
                 "same spaces and segment length."
             )
+        pairs = PairBatch(**state["pairs"])  # before anything changes
         self.reward_model.load_state_dict(state["reward_model"])
-        pairs = PairBatch(**state["pairs"])
         self._pairs = [pairs] if len(pairs) else []
         self._asked = set(state["asked"])
         self.num_queries = int(state["num_queries"])

@@ -67,7 +67,7 @@ class PreferenceVectorEnv(VectorWrapper, PreferenceAPI):
         self.session = PreferenceSession(
             env.single_observation_space,
             env.single_action_space,
-            (config or PreferenceConfig()).with_overrides(**overrides),
+            PreferenceConfig.resolve(config, overrides, "PreferenceVectorEnv"),
             who="PreferenceVectorEnv",
             num_streams=env.num_envs,
             teacher=teacher,

@@ -1,6 +1,8 @@
 from __future__ import annotations
 
 import json
+import re
+import shutil
 
 import pytest
 import torch
@@ -472,3 +474,79 @@ def test_abbreviated_flags_are_not_guessed(capsys):
     with pytest.raises(SystemExit):
         main(["train", "--feedback", "20", "--no-progress"])
     assert "unrecognized arguments: --feedback" in capsys.readouterr().err
+
+
+@pytest.fixture(scope="module")
+def finished_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("finished") / "run"
+    argv = ["train", "--env", "Pendulum-v1", "--algo", "sac-true", "--steps", "50", "--no-rerun",
+            "--out", str(out), *TRUE_TINY]  # fmt: skip
+    assert main(argv) == 0
+    return out
+
+
+@pytest.mark.parametrize(
+    "extra, match",
+    [
+        (["--algo", "pebble", "--seed", "7", "--margin", "0.3"], r"got --algo, --seed, --margin"),
+        (
+            ["--overwrite"],
+            r"takes only --steps, --progress, --device and --threads; got "
+            r"--overwrite",
+        ),  # fmt: skip
+        (["--steps", "20"], r"--steps 20 is fewer than the run's 50"),
+    ],
+)
+def test_resume_refuses_the_flags_it_would_ignore(finished_run, capsys, extra, match):
+    assert main(["train", "--resume", str(finished_run), *extra]) == 2
+    assert re.search(match, capsys.readouterr().err)
+
+
+@pytest.mark.parametrize(
+    "flags, match",
+    [
+        (["--hidden", "0"], r"expected hidden >= 1 or unset; got hidden=0"),
+        (["--batch", "-3"], r"expected batch >= 1 or unset; got batch=-3"),
+        (["--eval-every", "-5"], r"expected eval_every >= 1 or unset; got eval_every=-5"),
+        (["--threads", "0"], r"expected threads >= 1; got threads=0"),
+        (["--seed", "-1"], r"expected seed >= 0; got seed=-1"),
+        (["--device", "foo"], r"expected device 'cpu', 'cuda', 'cuda:N' or 'mps'; got 'foo'"),
+        (["--env-kwargs", '{"foo": 1}'], r"--env-kwargs \{\"foo\": 1\}: Pendulum-v1 does not take"),
+    ],
+)
+def test_bad_train_values_are_refused_before_anything_runs(tmp_path, capsys, flags, match):
+    out = tmp_path / "run"
+    argv = ["train", "--env", "Pendulum-v1", "--steps", "10", "--out", str(out), *flags]
+    assert main([*argv, "--no-progress", "--no-rerun"]) == 2
+    assert re.search(match, capsys.readouterr().err)
+    assert not (out / "config.json").exists()
+
+
+def test_an_out_that_is_a_file_and_a_missing_cuda_are_refused(tmp_path, capsys):
+    path = tmp_path / "afile"
+    path.write_text("")
+    assert main(["train", "--env", "Pendulum-v1", "--steps", "10", "--out", str(path)]) == 2
+    assert "expected a folder (or a new path); it is a file" in capsys.readouterr().err
+    if not torch.cuda.is_available():
+        argv = ["train", "--env", "Pendulum-v1", "--steps", "10", "--device", "cuda",
+                "--out", str(tmp_path / "c")]  # fmt: skip
+        assert main(argv) == 2
+        assert "this torch build sees no CUDA device" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    "damage, match",
+    [
+        (lambda d: (d / "config.json").write_text('{"format": 3'), r"config.json is not one"),
+        (lambda d: (d / "config.json").write_text("[1, 2]"), r"config.json is not one"),
+        (lambda d: (d / "checkpoint.pt").write_bytes(b""), r"checkpoint.pt is not a checkpoint"),
+        (lambda d: (d / "checkpoint.json").write_text("{"), r"checkpoint.json is damaged"),
+    ],
+)
+def test_a_damaged_run_folder_is_named_on_resume(finished_run, tmp_path, capsys, damage, match):
+    run = tmp_path / "copy"
+    shutil.copytree(finished_run, run)
+    (run / "eval.json").unlink()
+    damage(run)
+    assert main(["train", "--resume", str(run), "--no-progress"]) == 2
+    assert re.search(match, capsys.readouterr().err)

@@ -469,3 +469,58 @@ def test_a_state_that_does_not_fit_is_refused_and_changes_nothing(tmp_path, make
     assert env.num_feedback == 0
     after = env.reward_model.net.parameters()
     assert all(torch.equal(a, b) for a, b in zip(before, after, strict=True))
+
+
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        ({"margin": "0.1"}, r"PreferenceConfig.margin: expected a number; got '0.1' \(str\)"),
+        ({"reward_lr": True}, r"PreferenceConfig.reward_lr: expected a number; got True"),
+        ({"early_stop_accuracy": "0.9"}, r"early_stop_accuracy: expected None or a number"),
+        ({"pseudo_label_weight": math.inf}, r"pseudo_label_weight: expected a finite number"),
+        ({"reward_hidden_sizes": 64}, r"reward_hidden_sizes: expected a sequence of widths"),
+        ({"sampler": ["uniform"]}, r"PreferenceConfig.sampler: expected a name"),
+        ({"config": {"margin": 0.1}}, r"config expected a PreferenceConfig or None; got dict"),
+        ({"teacher": ScriptedTeacher}, r"expected an instance; got the class ScriptedTeacher"),
+        ({"seed": -1}, r"seed expected None or an int >= 0; got -1"),
+        ({"seed": 1.5}, r"seed expected None or an int >= 0; got 1.5"),
+        ({"store": 5}, r"store expected a file path \(str or Path\) or None; got 5"),
+    ],
+)
+def test_values_of_the_wrong_type_get_clear_errors(kwargs, match):
+    with pytest.raises(ConfigError, match=match):
+        PreferenceEnv(gym.make("Pendulum-v1"), **kwargs)
+
+
+def test_an_env_id_in_place_of_an_env_is_refused():
+    with pytest.raises(ConfigError, match=r"PreferenceEnv wraps a gymnasium.Env; got str"):
+        PreferenceEnv("Pendulum-v1")
+
+
+@pytest.mark.parametrize(
+    "state, match",
+    [
+        ({"a": 1}, r"expected a state written by state_dict\(\) or save\(\); got \['a'\]"),
+        ([1, 2], r"got list, without \['reward_model'"),
+    ],
+)
+def test_loading_something_that_is_not_a_saved_state_changes_nothing(tmp_path, state, match):
+    env = small(gym.make("Pendulum-v1"))
+    path = tmp_path / "x.pt"
+    torch.save(state, path)
+    before = [p.detach().clone() for p in env.reward_model.net.parameters()]
+    with pytest.raises(StoreError, match=match):
+        env.load(path)
+    partial = {**_trained().state_dict()}
+    del partial["pairs"]  # the reward model is fine, the rest is missing: still nothing loaded
+    with pytest.raises(StoreError, match=r"without \['pairs'\]"):
+        env.load_state_dict(partial)
+    after = env.reward_model.net.parameters()
+    assert all(torch.equal(a, b) for a, b in zip(before, after, strict=True))
+    path.write_bytes(b"not a torch file")
+    with pytest.raises(StoreError, match=r"expected a file written by save\(\); it cannot be read"):
+        env.load(path)
+    with pytest.raises(FileNotFoundError):
+        env.load(tmp_path / "missing.pt")
+    with pytest.raises(FileNotFoundError, match=r"no folder .*nope.*; create it first"):
+        env.save(tmp_path / "nope" / "x.pt")

@@ -286,7 +286,7 @@ def test_pseudo_labels_sharpen_the_confident_unlabelled_pairs():
         ("pseudo_label_threshold", 0.5, r"pseudo_label_threshold: expected None or \(0.5, 1\)"),
         ("pseudo_label_threshold", 1.0, r"pseudo_label_threshold: expected None or \(0.5, 1\)"),
         ("unlabelled_pairs", 0, "unlabelled_pairs: expected an int >= 1"),
-        ("pseudo_label_weight", -1.0, "pseudo_label_weight: expected >= 0"),
+        ("pseudo_label_weight", -1.0, "pseudo_label_weight: expected a finite number >= 0"),
     ],
 )
 def test_semi_supervised_settings_are_checked(field, value, match):

@@ -227,6 +227,15 @@ def _check_algos(where: str, algos: tuple[str, ...]) -> None:
             )
 
 
+def _check_folder_name(where: str, name: Any) -> None:
+    """A name that becomes one folder below the sweep's ``--out``."""
+    if not isinstance(name, str) or not name or "/" in name or "\\" in name or name in (".", ".."):
+        raise ConfigError(
+            f"sweep file: {where} expected a string without '/' (it names a folder under "
+            f"--out); got {name!r}."
+        )
+
+
 def _table(where: str, raw: Any) -> dict[str, Any]:
     """``raw`` if it is a table with string keys (TOML always gives one; YAML may not)."""
     if not (isinstance(raw, dict) and all(isinstance(k, str) for k in raw)):
@@ -258,6 +267,11 @@ def parse_sweep(data: dict[str, Any]) -> SweepSpec:
     _check_algos("`algos`", algos)
     common = _check_flags("[flags]", _table("[flags]", data.get("flags", {})))
     tasks_raw = data.get("tasks", [])
+    if isinstance(tasks_raw, dict):
+        raise ConfigError(
+            "sweep file: `tasks` expected a list of tables ([[tasks]] in TOML, a list in YAML); "
+            f"got one table {tasks_raw!r} (written [tasks]?)."
+        )
     if not isinstance(tasks_raw, list) or not tasks_raw:
         raise ConfigError(
             "sweep file: expected at least one [[tasks]] table with an `env` key; got none."
@@ -276,6 +290,7 @@ def parse_sweep(data: dict[str, Any]) -> SweepSpec:
         if not task_algos:
             raise ConfigError(f"sweep file: {where} ({raw['env']}) has no algorithms; set `algos`.")
         name = raw.get("name", raw["env"].replace("/", "_"))
+        _check_folder_name(f"{where} `name`", name)
         if name in names:
             raise ConfigError(
                 f"sweep file: task name {name!r} appears twice; give one of them a `name`."
@@ -292,10 +307,7 @@ def parse_sweep(data: dict[str, Any]) -> SweepSpec:
         where = f"[[overrides]] #{i + 1}"
         raw = _table(where, raw)
         name = raw.get("name")
-        if not isinstance(name, str) or not name or "/" in name:
-            raise ConfigError(
-                f"sweep file: {where} expected a `name` string without '/'; got {name!r}."
-            )
+        _check_folder_name(f"{where} `name`", name)
         flags = _check_flags(where, {k: v for k, v in raw.items() if k != "name"})
         overrides.append(Override(name, flags))
     baseline = data.get("baseline", "sac-true")

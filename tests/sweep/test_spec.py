@@ -108,7 +108,9 @@ def test_seeds_and_tasks_are_checked():
 
 
 def test_override_needs_a_name(tmp_path):
-    with pytest.raises(ConfigError, match=r"\[\[overrides\]\] #1 expected a `name` string"):
+    with pytest.raises(
+        ConfigError, match=r"\[\[overrides\]\] #1 `name` expected a string without ./."
+    ):
         parse_sweep({**BASE, "overrides": [{"eta": 0.3}]})
 
 
@@ -163,3 +165,16 @@ def test_yaml_files_that_are_not_sweep_tables_get_clear_errors(tmp_path, text, m
 def test_a_missing_file_names_the_path(tmp_path):
     with pytest.raises(ConfigError, match=r"load_sweep\('.*nope.toml'\): no such file"):
         load_sweep(tmp_path / "nope.toml")
+
+
+@pytest.mark.parametrize("name", [2024, "../../escape", "..", ""])
+def test_task_and_override_names_must_be_one_folder_name(name):
+    with pytest.raises(ConfigError, match=r"#1 `name` expected a string without '/' \(it names"):
+        parse_sweep({**BASE, "tasks": [{"env": "Pendulum-v1", "name": name}]})
+    with pytest.raises(ConfigError, match=r"\[\[overrides\]\] #1 `name` expected a string"):
+        parse_sweep({**BASE, "overrides": [{"name": name, "eta": 0.3}]})
+
+
+def test_a_single_tasks_table_is_named_as_such():
+    with pytest.raises(ConfigError, match=r"got one table .* \(written \[tasks\]\?\)"):
+        parse_sweep({**BASE, "tasks": {"env": "Pendulum-v1"}})

@@ -88,6 +88,9 @@ def add_train_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--out", default=None, metavar="DIR",
                         help="output folder (default runs/offline-ALGO-DATASET-sSEED)")  # fmt: skip
+    parser.add_argument("--overwrite", action="store_true",
+                        help="replace an earlier run in --out (without it a used folder is "
+                             "refused)")  # fmt: skip
     docs = _field_docs(OfflineConfig)
     for f, typ in _config_fields(OfflineConfig):
         flag = "--" + f.name.replace("_", "-")
@@ -146,6 +149,7 @@ def run_train(args: argparse.Namespace) -> int:
         args.dataset, algo=args.algo, labels=args.labels, feedback=args.feedback,
         steps=args.steps, seed=args.seed, out=out, segment_length=args.segment_length,
         agent_config=cfg, reward_config=rcfg, eval_episodes=args.eval_episodes,
+        overwrite=args.overwrite,
     )  # fmt: skip
     print("final evaluation (true reward):\n  " + "\n  ".join(
         f"{k} = {v:.4g}" for k, v in summary.items()))  # fmt: skip

@@ -92,6 +92,28 @@ def _labels(
     return pairs
 
 
+#: What a run writes into its ``out`` folder.
+RUN_FILES = ("config.json", "metrics.jsonl", "prefs.sqlite", "labels.jsonl", "checkpoint.pt",
+             "eval.json")  # fmt: skip
+
+
+def _prepare_out(outdir: Path, overwrite: bool) -> None:
+    """Make ``outdir``; refuse one that is a file or holds an earlier run unless ``overwrite``,
+    which removes that run's files first."""
+    if outdir.exists() and not outdir.is_dir():
+        raise ConfigError(f"train_offline out={str(outdir)!r}: expected a folder; it is a file.")
+    used = [n for n in RUN_FILES if (outdir / n).exists()]
+    if used and not overwrite:
+        raise ConfigError(
+            f"train_offline out={str(outdir)!r} holds an earlier run ({', '.join(used)}); use "
+            "another folder, or overwrite=True (--overwrite) to replace it."
+        )
+    for name in used:
+        for path in outdir.glob(name + "*"):  # prefs.sqlite-wal / -shm too
+            path.unlink()
+    outdir.mkdir(parents=True, exist_ok=True)
+
+
 def train_offline(
     dataset: str | os.PathLike[str] | OfflineDataset,
     algo: str = "star",
@@ -106,6 +128,7 @@ def train_offline(
     agent_config: OfflineConfig | None = None,
     eval_episodes: int = 10,
     log_every: int = 1000,
+    overwrite: bool = False,
 ) -> dict[str, float]:
     """Train one offline agent and evaluate it in the dataset's env on the true reward.
 
@@ -126,13 +149,16 @@ def train_offline(
         agent_config: Agent hyper-parameters.
         eval_episodes: Evaluation episodes at the end.
         log_every: Steps between metric rows.
+        overwrite: Replace an earlier run's files in ``out`` (otherwise a used folder is
+            refused, so that two runs' labels and metrics never mix).
 
     Returns:
         ``eval/return_true`` (mean), its std, ``eval/normalized_score`` when the dataset has
         reference scores, reward-model accuracy on the labels and wall times.
 
     Raises:
-        ConfigError: Unknown ``algo``, or a dataset without an env to evaluate in.
+        ConfigError: Unknown ``algo``, a dataset without an env to evaluate in, or an ``out``
+            that is a file or holds an earlier run (without ``overwrite``).
     """
     if algo not in ALGOS:
         raise ConfigError(f"train_offline algo={algo!r}: expected one of {sorted(ALGOS)}.")
@@ -149,7 +175,7 @@ def train_offline(
     rewards = ds.rewards
     outdir = Path(out) if out is not None else None
     if outdir is not None:
-        outdir.mkdir(parents=True, exist_ok=True)
+        _prepare_out(outdir, overwrite)
     rcfg = reward_config or PreferenceConfig()
     if algo in _PREFERENCE_ALGOS:
         pairs = _labels(ds, labels, feedback, segment_length, teacher, seed)

@@ -34,6 +34,18 @@ def test_train_offline_writes_labels_store_and_evaluation(pendulum_id, tmp_path)
     assert len(load_jsonl(tmp_path / "run" / "labels.jsonl", ds)) == 12
     config = json.loads((tmp_path / "run" / "config.json").read_text())
     assert config["algo"] == "star" and config["dataset"] == pendulum_id
+    # A second run into the same folder would mix two runs' labels: refused, or replaced whole.
+    again = dict(algo="star", feedback=5, steps=1, segment_length=50, out=tmp_path / "run",
+                 agent_config=TINY, reward_config=RTINY, eval_episodes=0)  # fmt: skip
+    with pytest.raises(ConfigError, match=r"holds an earlier run \(config.json, metrics.jsonl"):
+        train_offline(pendulum_id, **again)
+    train_offline(pendulum_id, **again, overwrite=True)
+    store = open_store(tmp_path / "run" / "prefs.sqlite", ds, 50)
+    assert len(store.load()) == 5 == len(load_jsonl(tmp_path / "run" / "labels.jsonl", ds))
+    store.close()
+    (tmp_path / "afile").write_text("")
+    with pytest.raises(ConfigError, match=r"expected a folder; it is a file"):
+        train_offline(pendulum_id, **{**again, "out": tmp_path / "afile"})
 
 
 def test_file_labels_are_read_and_limited_by_feedback(pendulum_id, tmp_path):

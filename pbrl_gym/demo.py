@@ -15,6 +15,7 @@ import gymnasium as gym
 import numpy as np
 
 from pbrl_gym.env import PreferenceEnv
+from pbrl_gym.errors import ConfigError
 from pbrl_gym.evaluation import LinearBehaviour, collect_rollouts, reward_agreement
 from pbrl_gym.teachers import ScriptedTeacher
 
@@ -37,7 +38,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    """Run the demo; prints the figures and returns 0."""
+    """Run the demo; prints the figures and returns 0.
+
+    Raises:
+        ConfigError: A count below 1 (``--labels``, ``--rounds``, ``--steps-per-round``,
+            ``--held-out-episodes``).
+    """
+    for name in ("labels", "rounds", "steps_per_round", "held_out_episodes"):
+        value = getattr(args, name)
+        if value < 1:
+            flag = "--" + name.replace("_", "-")
+            raise ConfigError(f"pbrl-gym demo {flag}: expected >= 1; got {value}")
     t0 = time.perf_counter()
     env = PreferenceEnv(
         gym.make(args.env),

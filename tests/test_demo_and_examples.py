@@ -152,3 +152,10 @@ def test_cli_docs_first_commands_run(tmp_path, monkeypatch, capsys):
         assert argv[0] == "pbrl-gym"
         assert main(argv[1:]) == 0, line
     assert (tmp_path / "runs" / "quick" / "eval.json").exists()
+
+
+@pytest.mark.parametrize("flag", ["--rounds", "--labels", "--steps-per-round",
+                                  "--held-out-episodes"])  # fmt: skip
+def test_demo_refuses_counts_below_one(flag, capsys):
+    assert main(["demo", flag, "0"]) == 2
+    assert f"pbrl-gym demo {flag}: expected >= 1; got 0" in capsys.readouterr().err

@@ -80,6 +80,39 @@ def _read_jsonl(path: str) -> list[dict[str, Any]]:
     return rows
 
 
+def _trial_rows(sweep_dir: str, root: str) -> list[dict[str, Any]]:
+    """The evaluation rows of the trial folder ``root``."""
+    rows = []
+    with open(os.path.join(root, "trial.json"), encoding="utf-8") as f:
+        planned = json.load(f)
+    rel = os.path.relpath(root, sweep_dir).split(os.sep)
+    task, method = rel[0], rel[1]
+    base = {"task": task, "env": planned["env"], "suite": suite_of(planned["env"]),
+            "method": method, "algo": planned["algo"], "seed": planned["seed"]}  # fmt: skip
+    events = []
+    if os.path.exists(os.path.join(root, "metrics.jsonl")):
+        events = [e for e in _read_jsonl(os.path.join(root, "metrics.jsonl"))
+                  if e.get("event") == "eval"]  # fmt: skip
+    final = None
+    if os.path.exists(os.path.join(root, "eval.json")):
+        with open(os.path.join(root, "eval.json"), encoding="utf-8") as f:
+            final = json.load(f)
+    for i, e in enumerate(events):
+        is_final = final is not None and i == len(events) - 1
+        success = e.get("eval/success_rate")
+        for value in (e["eval/return_true"], success):
+            if value is not None and (
+                isinstance(value, bool) or not isinstance(value, (int, float))
+            ):
+                raise TypeError(f"an evaluation row holds {value!r} where a number belongs")
+        rows.append({
+            **base, "step": int(e["step"]), "final": is_final,
+            "score": success if success is not None else e["eval/return_true"],
+            "return_true": e["eval/return_true"], "success_rate": success,
+        })  # fmt: skip
+    return rows
+
+
 def gather(sweep_dir: str, recorded: str | os.PathLike[str] | None = None) -> Any:
     """Every evaluation of every trial under ``sweep_dir`` as a tidy ``pandas.DataFrame``.
 
@@ -100,28 +133,14 @@ def gather(sweep_dir: str, recorded: str | os.PathLike[str] | None = None) -> An
     for root, _dirs, files in os.walk(sweep_dir):
         if "trial.json" not in files:
             continue
-        with open(os.path.join(root, "trial.json"), encoding="utf-8") as f:
-            planned = json.load(f)
-        rel = os.path.relpath(root, sweep_dir).split(os.sep)
-        task, method = rel[0], rel[1]
-        base = {"task": task, "env": planned["env"], "suite": suite_of(planned["env"]),
-                "method": method, "algo": planned["algo"], "seed": planned["seed"]}  # fmt: skip
-        events = []
-        if os.path.exists(os.path.join(root, "metrics.jsonl")):
-            events = [e for e in _read_jsonl(os.path.join(root, "metrics.jsonl"))
-                      if e.get("event") == "eval"]  # fmt: skip
-        final = None
-        if os.path.exists(os.path.join(root, "eval.json")):
-            with open(os.path.join(root, "eval.json"), encoding="utf-8") as f:
-                final = json.load(f)
-        for i, e in enumerate(events):
-            is_final = final is not None and i == len(events) - 1
-            success = e.get("eval/success_rate")
-            rows.append({
-                **base, "step": int(e["step"]), "final": is_final,
-                "score": success if success is not None else e["eval/return_true"],
-                "return_true": e["eval/return_true"], "success_rate": success,
-            })  # fmt: skip
+        try:
+            rows += _trial_rows(sweep_dir, root)
+        except (ValueError, KeyError, TypeError, AttributeError) as exc:  # JSON, layout, values
+            raise ConfigError(
+                f"report({sweep_dir!r}): the trial folder {root} holds a damaged or foreign "
+                f"trial.json, eval.json or metrics.jsonl ({type(exc).__name__}: {exc}); fix or "
+                "remove it (pbrl-gym sweep runs it again)."
+            ) from None
     table = pd.DataFrame(rows, columns=list(COLUMNS))
     if recorded is not None:
         kept = load_recorded(recorded)

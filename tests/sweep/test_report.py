@@ -128,3 +128,23 @@ def test_an_empty_folder_is_refused(tmp_path):
     with pytest.raises(ConfigError, match=r"report\('.*'\): expected trial folders written by "
                                           r"pbrl-gym sweep"):  # fmt: skip
         gather(str(tmp_path))
+
+
+@pytest.mark.parametrize(
+    "damage",
+    [
+        lambda d: (d / "trial.json").write_text("{"),
+        lambda d: (d / "trial.json").write_text("{}"),
+        lambda d: (d / "eval.json").write_text("[1"),
+        lambda d: (d / "metrics.jsonl").write_text('{"event": "eval", "step": 100}\n'),
+        lambda d: (d / "metrics.jsonl").write_text(
+            '{"event": "eval", "step": 100, "eval/return_true": "high"}\n'
+        ),
+    ],
+)
+def test_a_damaged_trial_folder_is_named(tmp_path, damage):
+    write_trial(tmp_path, "cheetah-run", CHEETAH, "star", 0, [1.0, 2.0])
+    folder = tmp_path / "cheetah-run" / "star" / "seed-0"
+    damage(folder)
+    with pytest.raises(ConfigError, match=r"the trial folder .*seed-0 holds a damaged or foreign"):
+        gather(str(tmp_path))

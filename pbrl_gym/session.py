@@ -8,7 +8,6 @@ into :meth:`PreferenceSession.record` calls.
 from __future__ import annotations
 
 import math
-import os
 import time
 import uuid
 import warnings
@@ -19,6 +18,7 @@ from typing import Any
 import numpy as np
 from gymnasium import spaces
 
+from pbrl_gym.arguments import check_arguments
 from pbrl_gym.config import PreferenceConfig
 from pbrl_gym.errors import ConfigError, FeedbackError, QueryError, SpaceError, StoreError
 from pbrl_gym.pairs import PairBatch, check_labels, step_features
@@ -67,30 +67,7 @@ class PreferenceSession:
         seed: int | None = None,
     ) -> None:
         check_supported(observation_space, action_space, who)
-        if not isinstance(config, PreferenceConfig):
-            raise ConfigError(
-                f"{who} config must be a pbrl_gym.PreferenceConfig; got {type(config).__name__}"
-            )
-        if config.feedback_every is not None and teacher is None:
-            raise ConfigError(
-                f"{who} got feedback_every={config.feedback_every} but no teacher: automatic "
-                "feedback needs a teacher, e.g. teacher=pbrl_gym.ScriptedTeacher()"
-            )
-        if isinstance(teacher, type):
-            raise ConfigError(
-                f"{who} teacher expected an instance; got the class {teacher.__name__} (write "
-                f"teacher={teacher.__name__}())"
-            )
-        if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int) or seed < 0):
-            raise ConfigError(f"{who} seed expected None or an int >= 0; got {seed!r}")
-        if store is not None and not isinstance(store, (str, os.PathLike)):
-            raise ConfigError(
-                f"{who} store expected a file path (str or Path) or None; got {store!r}"
-            )
-        if teacher is not None and not isinstance(teacher, Teacher):
-            raise ConfigError(
-                f"{who} teacher must have a label(batch) method; got {type(teacher).__name__}"
-            )
+        check_arguments(who, config, teacher, store, seed)
         self.who = who
         self.config = config
         self.teacher = teacher

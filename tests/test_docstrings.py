@@ -10,6 +10,7 @@ import pytest
 MODULES = [
     "pbrl_gym",
     "pbrl_gym.env",
+    "pbrl_gym.arguments",
     "pbrl_gym.vector",
     "pbrl_gym.spaces",
     "pbrl_gym.segments",

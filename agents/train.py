@@ -201,6 +201,11 @@ def _load_checkpoint(path: str, env: Any, device: str) -> Any:
         ) from None
 
 
+#: The options ``--resume`` takes from the command line; the rest come from the run's
+#: config.json.
+RESUME_FLAGS = ("steps", "progress", "device", "threads")
+
+
 def _resumed_spec(spec: TrainSpec, resume: str) -> tuple[TrainSpec, dict[str, Any]]:
     cfg_path = os.path.join(resume, "config.json")
     if not (os.path.exists(cfg_path) and os.path.exists(os.path.join(resume, "checkpoint.pt"))):
@@ -224,9 +229,9 @@ def _resumed_spec(spec: TrainSpec, resume: str) -> tuple[TrainSpec, dict[str, An
             f"--resume {resume!r}: --steps {spec.steps} is fewer than the run's {old.steps}; a "
             "resumed run goes on to its planned steps, or to more with a larger --steps."
         )
-    steps = max(spec.steps, old.steps) if spec.steps != TrainSpec.steps else old.steps
-    spec = replace(old, out=resume, progress=spec.progress, device=spec.device,
-                   threads=spec.threads, steps=steps)  # fmt: skip
+    steps = spec.steps if spec.steps != TrainSpec.steps else old.steps
+    taken = {name: getattr(spec, name) for name in RESUME_FLAGS}
+    spec = replace(old, out=resume, **{**taken, "steps": steps})
     return spec, saved
 
 

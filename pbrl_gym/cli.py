@@ -130,15 +130,11 @@ def _add_train_arguments(parser: argparse.ArgumentParser) -> None:
     )
 
 
-#: What ``--resume`` takes from the command line; the rest comes from the run's config.json.
-RESUME_FLAGS = ("steps", "progress", "device", "threads")
-
-
 def _check_resume_flags(
     args: argparse.Namespace, values: dict[str, Any], settings: dict[str, Any]
 ) -> None:
     """Refuse flags that ``--resume`` would ignore (a resumed run keeps its saved options)."""
-    from agents.train import TrainSpec
+    from agents.train import RESUME_FLAGS, TrainSpec
     from pbrl_gym.errors import ConfigError
 
     defaults = {f.name: f.default for f in dataclasses.fields(TrainSpec) if f.name in values}

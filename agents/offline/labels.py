@@ -225,13 +225,30 @@ class _ArrayUnpickler(pickle.Unpickler):
     def find_class(self, module: str, name: str) -> type:
         if (module, name) in self._ALLOWED:
             return super().find_class(module, name)
-        raise FeedbackError(
-            f"label file: expected pickled lists or NumPy arrays; it references {module}.{name}."
+        raise pickle.UnpicklingError(
+            f"it references {module}.{name}, which a label file never needs"
         )
 
 
 def _read_pickle(path: Path) -> np.ndarray:
-    return np.asarray(_ArrayUnpickler(io.BytesIO(path.read_bytes())).load())
+    """A label-file pickle as a numeric array.
+
+    Raises:
+        FeedbackError: The file is not a pickle, references anything but lists and arrays,
+            or holds something other than numbers.
+    """
+    try:
+        value = np.asarray(_ArrayUnpickler(io.BytesIO(path.read_bytes())).load())
+    except (pickle.UnpicklingError, EOFError, ValueError, TypeError, IndexError) as e:
+        raise FeedbackError(
+            f"label file {str(path)!r}: expected a pickled list or NumPy array of numbers "
+            f"(Preference Transformer's format); it could not be read ({e})."
+        ) from None
+    if value.dtype.kind not in "biuf":
+        raise FeedbackError(
+            f"label file {str(path)!r}: expected numbers; got an array of dtype {value.dtype}."
+        )
+    return value
 
 
 def load_pt_labels(
@@ -308,6 +325,55 @@ def save_jsonl(pairs: LabelledPairs, path: str | os.PathLike[str]) -> None:
             f.write(json.dumps(row) + "\n")
 
 
+_JSONL_FIELDS = {
+    "dataset": (str,),
+    "num_transitions": (int,),
+    "segment_length": (int,),
+    "start0": (int,),
+    "start1": (int,),
+    "label": (int, float),
+}
+
+
+def _read_jsonl_rows(path: Path) -> list[dict]:
+    """The rows of a :func:`save_jsonl` file, each checked for the fields and their types.
+
+    Raises:
+        FeedbackError: A line that is not a JSON object, lacks a field, or has a field of the
+            wrong type (named with its line number).
+    """
+    rows = []
+    for number, line in enumerate(path.read_text().splitlines(), start=1):
+        if not line.strip():
+            continue
+        where = f"label file {str(path)!r} line {number}"
+        try:
+            row = json.loads(line)
+        except json.JSONDecodeError as e:
+            raise FeedbackError(
+                f"{where}: expected one JSON object per line (save_jsonl's format); got "
+                f"{line[:60]!r} ({e.msg})."
+            ) from None
+        if not isinstance(row, dict):
+            raise FeedbackError(
+                f"{where}: expected a JSON object; got {type(row).__name__} {line[:60]!r}."
+            )
+        missing = sorted(set(_JSONL_FIELDS) - set(row))
+        if missing:
+            raise FeedbackError(
+                f"{where}: expected the fields {sorted(_JSONL_FIELDS)}; {missing} missing."
+            )
+        for name, types in _JSONL_FIELDS.items():
+            value = row[name]
+            if isinstance(value, bool) or not isinstance(value, types):
+                expected = " or ".join(t.__name__ for t in types)
+                raise FeedbackError(
+                    f"{where}: expected {name} of type {expected}; got {value!r}."
+                )
+        rows.append(row)
+    return rows
+
+
 def load_jsonl(path: str | os.PathLike[str], dataset: OfflineDataset) -> LabelledPairs:
     """Read :func:`save_jsonl`'s file for ``dataset``.
 
@@ -315,17 +381,17 @@ def load_jsonl(path: str | os.PathLike[str], dataset: OfflineDataset) -> Labelle
         FeedbackError: The file names another dataset, size or several segment lengths, or
             holds indices outside the dataset's episodes.
     """
-    rows = [json.loads(line) for line in Path(path).read_text().splitlines() if line.strip()]
+    rows = _read_jsonl_rows(Path(path))
     if not rows:
         raise FeedbackError(f"load_jsonl({str(path)!r}): expected one pair per line; got none.")
-    made_for = {(r["dataset"], int(r["num_transitions"])) for r in rows}
+    made_for = {(r["dataset"], r["num_transitions"]) for r in rows}
     here = (dataset.dataset_id, dataset.num_transitions)
     if made_for != {here}:
         raise FeedbackError(
             f"label file {str(path)!r} was made for dataset(s) {sorted(made_for)} (id, "
             f"transitions); got dataset {here}. Label this dataset or load the one it names."
         )
-    lengths = {int(r["segment_length"]) for r in rows}
+    lengths = {r["segment_length"] for r in rows}
     if len(lengths) != 1:
         raise FeedbackError(f"label file {str(path)!r}: several segment lengths {lengths}.")
     t = lengths.pop()

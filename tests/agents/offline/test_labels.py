@@ -102,7 +102,7 @@ def test_pt_label_lengths_and_values_are_checked(ds, tmp_path):
 def test_pt_files_may_only_hold_arrays(ds, tmp_path):
     _write_pt(tmp_path / "evil", [0], [3], [0], name="num1")
     (tmp_path / "evil" / "label_human").write_bytes(pickle.dumps(ConfigError("x")))
-    with pytest.raises(FeedbackError, match="expected pickled lists or NumPy arrays"):
+    with pytest.raises(FeedbackError, match=r"label_human.: expected a pickled list .*references pbrl_gym.errors.ConfigError"):
         load_pt_labels(tmp_path / "evil", ds, 100)
 
 
@@ -127,6 +127,38 @@ def test_jsonl_round_trip_and_dataset_check(ds, tmp_path):
     with pytest.raises(FeedbackError, match="1 first segments of 40 steps fall outside it"):
         load_jsonl(tmp_path / "bad.jsonl", ds)
 
+
+
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        ("not json\n", r"line 1: expected one JSON object per line .*got 'not json'"),
+        ("[1, 2]\n", r"line 1: expected a JSON object; got list"),
+        ('{"dataset": "d"}\n', r"line 1: expected the fields .*\['label', 'num_transitions'"),
+        (None, r"line 2: expected start0 of type int; got '5'"),
+        (None, r"line 2: expected label of type int or float; got true"),
+    ],
+)
+def test_malformed_jsonl_lines_are_named(ds, tmp_path, text, message):
+    if text is None:  # a good first line, then a row with one wrong type
+        good = {"dataset": "x", "num_transitions": 1, "segment_length": 5, "start0": 0,
+                "start1": 1, "label": 1.0}  # fmt: skip
+        bad = good | ({"start0": "5"} if "start0" in message else {"label": True})
+        text = json.dumps(good) + "\n" + json.dumps(bad) + "\n"
+        message = message.replace("true", "True")
+    (tmp_path / "m.jsonl").write_text(text)
+    with pytest.raises(FeedbackError, match=message):
+        load_labels(tmp_path / "m.jsonl", ds)
+
+
+def test_pt_files_that_are_not_pickles_are_named(ds, tmp_path):
+    _write_pt(tmp_path / "junk", [0], [3], [0], name="num1")
+    (tmp_path / "junk" / "indices_num1").write_bytes(b"this is not a pickle")
+    with pytest.raises(FeedbackError, match=r"indices_num1': expected a pickled list or NumPy"):
+        load_pt_labels(tmp_path / "junk", ds, 100)
+    (tmp_path / "junk" / "indices_num1").write_bytes(pickle.dumps(["a", "b"]))
+    with pytest.raises(FeedbackError, match=r"indices_num1': expected numbers; got .*<U1"):
+        load_pt_labels(tmp_path / "junk", ds, 100)
 
 def test_labels_go_to_the_sqlite_store(ds, tmp_path):
     pairs = scripted_pairs(ds, 5, ScriptedTeacher(), segment_length=20, seed=1)

@@ -27,7 +27,29 @@ import numpy as np
 
 from pbrl_gym.errors import ConfigError, SpaceError
 
-__all__ = ["episode_buffer", "collect_policy", "collect", "combine"]
+__all__ = ["check_new_dataset_id", "episode_buffer", "collect_policy", "collect", "combine"]
+
+
+def check_new_dataset_id(dataset_id: str) -> None:
+    """Raise :class:`ConfigError` unless ``dataset_id`` is a well-formed Minari id that no
+    local dataset has yet (checked before any episode is recorded).
+    """
+    from minari.dataset.minari_dataset import parse_dataset_id
+    from minari.storage import get_dataset_path
+
+    form = "(namespace/)name-vN, e.g. pbrl/pendulum/medium-v0"
+    try:
+        _, _, version = parse_dataset_id(dataset_id)
+    except (ValueError, TypeError):
+        version = None
+    if version is None:
+        raise ConfigError(f"collect: dataset id {dataset_id!r} is not of the form {form}.")
+    path = get_dataset_path(dataset_id)
+    if os.path.exists(path):
+        raise ConfigError(
+            f"collect: a local Minari dataset {dataset_id!r} already exists ({path}); expected a "
+            "new id. Raise its version (-vN) or delete the folder."
+        )
 
 
 def episode_buffer(
@@ -99,8 +121,14 @@ def collect_policy(
 
     Returns:
         The new ``minari.MinariDataset``.
+
+    Raises:
+        ConfigError: A malformed or already used ``dataset_id``, or ``episodes < 1`` or
+            ``noise < 0``.
     """
     import minari
+
+    check_new_dataset_id(dataset_id)
 
     if not isinstance(env.action_space, gym.spaces.Box):
         raise SpaceError(f"collect: expected a Box action space; got {env.action_space!r}.")
@@ -132,6 +160,7 @@ def collect(
     import agents
     from agents.common.envs import make_base_env
 
+    check_new_dataset_id(dataset_id)
     agent = agents.load(checkpoint)
     spec = getattr(agent, "env_spec", None)
     if not spec:

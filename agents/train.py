@@ -281,14 +281,19 @@ def train(spec: TrainSpec, resume: str | None = None, overwrite: bool = False) -
             f"--env-kwargs {json.dumps(env_kwargs)}: {spec.env} does not take them ({exc})."
         ) from None
     name, overrides = resolve(spec, probe.action_space)
+    train_kwargs = env_kwargs
+    if spec.teacher == "web":
+        from agents.web_teacher import web_env_kwargs
+
+        train_kwargs = web_env_kwargs(probe, env_kwargs)
     probe.close()
     pref = preference_config(spec)
     env_spec = {
         "env_id": spec.env, "seed": spec.seed,
         "preference": None if pref is None else pref.to_dict(),
     }  # fmt: skip
-    if env_kwargs:
-        env_spec["env_kwargs"] = env_kwargs
+    if train_kwargs:
+        env_spec["env_kwargs"] = train_kwargs
     env = make_env(**env_spec)
     eval_env = make_base_env(spec.env, env_kwargs)
     if spec.rerun:

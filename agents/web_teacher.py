@@ -12,7 +12,21 @@ import gymnasium as gym
 
 from pbrl_gym.errors import ConfigError
 
-__all__ = ["web_teacher", "close_web_teacher"]
+__all__ = ["web_env_kwargs", "web_teacher", "close_web_teacher"]
+
+
+def web_env_kwargs(probe: gym.Env, env_kwargs: dict[str, Any]) -> dict[str, Any]:
+    """The training env's ``gym.make`` keyword arguments under ``--teacher web``.
+
+    An env whose states the labelling page cannot restore (anything but MuJoCo, DMControl and
+    Sokoban) is replayed from frames recorded while it runs, so it is made with
+    ``render_mode="rgb_array"`` unless ``--env-kwargs`` names a render mode.
+    """
+    from pbrl_gym.human.replay import restores_state
+
+    if restores_state(probe) or "render_mode" in env_kwargs:
+        return env_kwargs
+    return {**env_kwargs, "render_mode": "rgb_array"}
 
 
 def web_teacher(spec: Any, env: gym.Env, bar: Any) -> Any:

@@ -49,6 +49,7 @@ __all__ = [
     "GridState",
     "FrameState",
     "state_adapter",
+    "restores_state",
     "StepRecorder",
     "EpisodeTape",
 ]
@@ -218,7 +219,8 @@ class FrameState:
     """Fallback: a downscaled copy of ``env.render()`` per step (the env cannot restore states).
 
     Args:
-        env: The training env, made with ``render_mode="rgb_array"``.
+        env: The training env, made with ``render_mode="rgb_array"`` (reset here once if it
+            was not yet, to learn the frame size).
         max_side: Frames are subsampled (every k-th pixel) until their longer side is at most
             this; a 480x480 frame at 96 is 27 KiB per step, so keep the recorder's capacity small.
     """
@@ -233,7 +235,11 @@ class FrameState:
                 "env with gym.make(..., render_mode='rgb_array')."
             )
         self._env = env
-        frame = np.asarray(env.render())
+        try:
+            frame = np.asarray(env.render())
+        except gym.error.ResetNeeded:  # not reset yet: reset once to learn the frame size
+            env.reset()
+            frame = np.asarray(env.render())
         self._k = max(1, int(np.ceil(max(frame.shape[:2]) / max_side)))
         self._shape = frame[:: self._k, :: self._k].shape
         self.state_dim = int(np.prod(self._shape))
@@ -260,16 +266,34 @@ def state_adapter(env: gym.Env, render_env: RenderEnvFactory | None = None) -> S
     Raises:
         ConfigError: If the env can neither restore its state nor render frames.
     """
-    u = env.unwrapped
     if render_env is None:
         render_env = _spec_factory(env)
-    if hasattr(u, "_grid") and type(u).__name__ == "SokobanEnv":
+    kind = _state_kind(env)
+    if kind == "grid":
         return GridState(env)
-    if hasattr(u, "model") and hasattr(u, "data") and hasattr(u.data, "qpos"):
+    if kind == "mujoco":
         return MujocoState(env, render_env)
-    if hasattr(getattr(u, "_env", None), "physics"):
+    if kind == "physics":
         return PhysicsState(env, render_env)
     return FrameState(env)
+
+
+def _state_kind(env: gym.Env) -> str:
+    u = env.unwrapped
+    if hasattr(u, "_grid") and type(u).__name__ == "SokobanEnv":
+        return "grid"
+    if hasattr(u, "model") and hasattr(u, "data") and hasattr(u.data, "qpos"):
+        return "mujoco"
+    if hasattr(getattr(u, "_env", None), "physics"):
+        return "physics"
+    return "frames"
+
+
+def restores_state(env: gym.Env) -> bool:
+    """Whether :func:`state_adapter` replays ``env`` from restored states (MuJoCo, DMControl,
+    Sokoban) rather than from frames recorded while it runs (which need
+    ``render_mode="rgb_array"``)."""
+    return _state_kind(env) != "frames"
 
 
 def _spec_factory(env: gym.Env, size: int = 192) -> RenderEnvFactory:

@@ -32,6 +32,22 @@ def test_train_with_a_web_teacher_queues_rounds_and_label_exports_them(tmp_path,
     assert len(row["obs0"]) == 10 and row["format"] == "pbrl-gym-labels/1"
 
 
+
+def test_web_teacher_on_an_env_without_restorable_states_records_frames(tmp_path, capsys):
+    """Pendulum cannot restore its state: train makes it with render_mode='rgb_array' so the
+    page replays recorded frames (once this failed with advice a CLI user could not follow)."""
+    out = tmp_path / "run"
+    args = ["train", "--env", "Pendulum-v1", "--steps", "300", "--out", str(out),
+            "--teacher", "web", "--label-timeout", "0", "--no-rerun", *TINY]  # fmt: skip
+    assert main(args) == 2  # nobody answers: no labels
+    assert "got 0 labels" in capsys.readouterr().err
+    config = json.loads((out / "config.json").read_text())
+    assert config["env_spec"]["env_kwargs"] == {"render_mode": "rgb_array"}
+    queue = LabelQueue(out / QUEUE_FILE)
+    assert queue.progress()["asked_total"] == 10
+    queue.close()
+    assert len(list((out / CLIPS_DIR).glob("*.mp4"))) == 20
+
 def test_label_refuses_a_folder_without_a_queue(tmp_path, capsys):
     assert main(["label", str(tmp_path)]) == 2
     assert "no web_queue.sqlite there" in capsys.readouterr().err

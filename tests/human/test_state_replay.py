@@ -12,6 +12,7 @@ from pbrl_gym.human.replay import (
     MujocoState,
     StepRecorder,
     _fast_mujoco_render,
+    restores_state,
     state_adapter,
 )
 
@@ -80,6 +81,9 @@ def test_frames_are_recorded_for_envs_without_a_restorable_state():
     assert np.array_equal(out[0], frame[::k, ::k])
     with pytest.raises(ConfigError, match="needs render_mode='rgb_array'"):
         FrameState(gym.make("CartPole-v1"))
+    assert not restores_state(env) and restores_state(gym.make("pbrl/Sokoban-Push-5x5-1-v0"))
+    fresh = gym.make("CartPole-v1", render_mode="rgb_array")  # not reset yet
+    assert FrameState(fresh).state_dim == out[0].size
 
 
 def test_recorder_refuses_overwritten_steps():

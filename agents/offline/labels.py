@@ -367,9 +367,7 @@ def _read_jsonl_rows(path: Path) -> list[dict]:
             value = row[name]
             if isinstance(value, bool) or not isinstance(value, types):
                 expected = " or ".join(t.__name__ for t in types)
-                raise FeedbackError(
-                    f"{where}: expected {name} of type {expected}; got {value!r}."
-                )
+                raise FeedbackError(f"{where}: expected {name} of type {expected}; got {value!r}.")
         rows.append(row)
     return rows
 

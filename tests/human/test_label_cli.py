@@ -32,7 +32,6 @@ def test_train_with_a_web_teacher_queues_rounds_and_label_exports_them(tmp_path,
     assert len(row["obs0"]) == 10 and row["format"] == "pbrl-gym-labels/1"
 
 
-
 def test_web_teacher_on_an_env_without_restorable_states_records_frames(tmp_path, capsys):
     """Pendulum cannot restore its state: train makes it with render_mode='rgb_array' so the
     page replays recorded frames (once this failed with advice a CLI user could not follow)."""
@@ -47,6 +46,7 @@ def test_web_teacher_on_an_env_without_restorable_states_records_frames(tmp_path
     assert queue.progress()["asked_total"] == 10
     queue.close()
     assert len(list((out / CLIPS_DIR).glob("*.mp4"))) == 20
+
 
 def test_label_refuses_a_folder_without_a_queue(tmp_path, capsys):
     assert main(["label", str(tmp_path)]) == 2

@@ -102,7 +102,8 @@ def test_pt_label_lengths_and_values_are_checked(ds, tmp_path):
 def test_pt_files_may_only_hold_arrays(ds, tmp_path):
     _write_pt(tmp_path / "evil", [0], [3], [0], name="num1")
     (tmp_path / "evil" / "label_human").write_bytes(pickle.dumps(ConfigError("x")))
-    with pytest.raises(FeedbackError, match=r"label_human.: expected a pickled list .*references pbrl_gym.errors.ConfigError"):
+    expected = r"label_human.: expected a pickled list .*references pbrl_gym.errors.ConfigError"
+    with pytest.raises(FeedbackError, match=expected):
         load_pt_labels(tmp_path / "evil", ds, 100)
 
 
@@ -126,7 +127,6 @@ def test_jsonl_round_trip_and_dataset_check(ds, tmp_path):
     (tmp_path / "bad.jsonl").write_text(json.dumps(bad) + "\n")
     with pytest.raises(FeedbackError, match="1 first segments of 40 steps fall outside it"):
         load_jsonl(tmp_path / "bad.jsonl", ds)
-
 
 
 @pytest.mark.parametrize(
@@ -159,6 +159,7 @@ def test_pt_files_that_are_not_pickles_are_named(ds, tmp_path):
     (tmp_path / "junk" / "indices_num1").write_bytes(pickle.dumps(["a", "b"]))
     with pytest.raises(FeedbackError, match=r"indices_num1': expected numbers; got .*<U1"):
         load_pt_labels(tmp_path / "junk", ds, 100)
+
 
 def test_labels_go_to_the_sqlite_store(ds, tmp_path):
     pairs = scripted_pairs(ds, 5, ScriptedTeacher(), segment_length=20, seed=1)

@@ -12,6 +12,7 @@ Example:
 
 from __future__ import annotations
 
+import errno
 import ipaddress
 import secrets
 import socket
@@ -99,10 +100,8 @@ class LabelServer:
             sock.bind((self.host, self._port))
         except OSError as exc:
             sock.close()
-            raise ConfigError(
-                f"LabelServer: cannot bind {self.host}:{self._port} ({exc}); choose another "
-                "port (0 picks a free one)."
-            ) from exc
+            raise ConfigError(f"LabelServer: cannot bind {self.host}:{self._port} ({exc}); "
+                              f"{_bind_advice(exc, self._port)}.") from exc  # fmt: skip
         self._port = sock.getsockname()[1]
         config = uvicorn.Config(app, log_level="warning", access_log=False, lifespan="off")
         self._server = uvicorn.Server(config)
@@ -122,3 +121,16 @@ class LabelServer:
             if self._thread is not None:
                 self._thread.join(timeout=5)
             self._server = None
+
+
+def _bind_advice(exc: OSError, port: int) -> str:
+    """What to change after a failed bind: the port when it is taken or privileged, else the
+    host (an address this machine does not have, or a name that does not resolve)."""
+    if exc.errno == errno.EADDRINUSE:
+        return "the port is in use; choose another port (0 picks a free one)"
+    if exc.errno == errno.EACCES and 0 < port < 1024:
+        return "ports below 1024 need privileges; choose a port from 1024 up (0 picks a free one)"
+    return (
+        "expected a host name or address of this machine (127.0.0.1, the default, keeps the "
+        "page on this machine; 0.0.0.0 opens it on every interface)"
+    )

@@ -163,9 +163,13 @@ class WebTeacher:
             self.queue, self.clips_dir, self.config.host, self.config.port,
             max_body=self.config.max_body, status=self.shared,
         )  # fmt: skip
+        try:
+            self.server.start()
+        except ConfigError:
+            self.queue.close()
+            raise
         if not is_loopback(self.config.host):
             self._say(f"labelling page open beyond this machine on {self.config.host}")
-        self.server.start()
         self._say(f"labelling page: {self.server.url}")
         self.recorder: StepRecorder | None = None
         self._session: Any = None

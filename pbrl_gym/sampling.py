@@ -89,7 +89,7 @@ def pick_candidates(scores: np.ndarray, n: int, n_random: int) -> np.ndarray:
 
 def check_sampler(name: str) -> str:
     """Return ``name`` if it is a known sampler, else raise :class:`ConfigError`."""
-    if name not in SAMPLERS:
+    if not isinstance(name, str) or name not in SAMPLERS:
         raise ConfigError(f"sampler must be one of {sorted(SAMPLERS)}; got {name!r}")
     return name
 

@@ -207,7 +207,14 @@ class PreferenceSession:
                 f"{self.who}.query({n}): at most {MAX_PAIRS_PER_QUERY} pairs per call (each pair "
                 "holds two segments in memory); ask in several calls"
             )
-        name = check_sampler(sampler or self.sampler)
+        name = check_sampler(self.sampler if sampler is None else sampler)
+        if window is not None and (
+            isinstance(window, bool) or not isinstance(window, int | np.integer) or window < 1
+        ):
+            raise QueryError(
+                f"{self.who}.query(window): expected None or an int number of steps >= 1; got "
+                f"{window!r}"
+            )
         available = self.segments.num_valid_starts()
         if available < 2:
             raise QueryError(

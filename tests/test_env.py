@@ -89,8 +89,12 @@ def test_query_shapes_and_samplers():
         assert b.true_rewards0.shape == (4, 5) and b.true_rewards1.shape == (4, 5)
     ids = np.concatenate([env.query(3).ids, env.query(3).ids])
     assert len(set(ids.tolist())) == 6
-    with pytest.raises(ConfigError, match="sampler must be one of"):
-        env.query(2, sampler="best")
+    for bad in ("best", "", ["uniform"]):
+        with pytest.raises(ConfigError, match="sampler must be one of"):
+            env.query(2, sampler=bad)
+    for bad in (0, -5, 2.5, True):
+        with pytest.raises(QueryError, match=r"query\(window\): expected None or an int"):
+            env.session.query(2, window=bad)
 
 
 def test_disagreement_sampler_picks_the_most_disputed_candidates():

@@ -21,7 +21,7 @@ from pbrl_gym.config import PreferenceConfig
 from pbrl_gym.errors import ConfigError
 from pbrl_gym.teachers import Teacher
 
-__all__ = ["check_arguments"]
+__all__ = ["check_arguments", "check_segment_fits"]
 
 
 def check_arguments(who: str, config: Any, teacher: Any, store: Any, seed: Any) -> None:
@@ -48,4 +48,21 @@ def check_arguments(who: str, config: Any, teacher: Any, store: Any, seed: Any) 
     if teacher is not None and not isinstance(teacher, Teacher):
         raise ConfigError(
             f"{who} teacher must have a label(batch) method; got {type(teacher).__name__}"
+        )
+
+
+def check_segment_fits(who: str, segment_length: int, env: Any) -> None:
+    """Raise :class:`~pbrl_gym.errors.ConfigError` when ``segment_length`` exceeds the time
+    limit of ``env`` (a Gymnasium env, or a vector env: its spec, else its sub-envs' specs), so
+    that no segment could ever be complete. Envs without a known limit pass."""
+    specs = [getattr(env, "spec", None)]
+    if specs[0] is None:  # a vector env built by hand: look at its sub-envs where it has them
+        specs = [getattr(e, "spec", None) for e in getattr(env, "envs", ())]
+    limits = [s.max_episode_steps for s in specs if getattr(s, "max_episode_steps", None)]
+    if limits and segment_length > min(limits):
+        limit, name = min(limits), next(s.id for s in specs if s is not None)
+        raise ConfigError(
+            f"{who}: segment_length={segment_length} is longer than the env's time limit of "
+            f"{limit} steps ({name}), so no segment would ever be complete; use "
+            f"segment_length <= {limit}"
         )

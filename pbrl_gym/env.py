@@ -13,6 +13,7 @@ import gymnasium as gym
 import numpy as np
 
 from pbrl_gym._api import PreferenceAPI
+from pbrl_gym.arguments import check_segment_fits
 from pbrl_gym.config import PreferenceConfig
 from pbrl_gym.errors import ConfigError, PbRLError
 from pbrl_gym.session import PreferenceSession
@@ -97,13 +98,7 @@ class PreferenceEnv(gym.Wrapper, gym.utils.RecordConstructorArgs, PreferenceAPI)
             self, config=cfg, teacher=teacher, store=store, seed=seed
         )
         gym.Wrapper.__init__(self, env)
-        limit = getattr(env.spec, "max_episode_steps", None)
-        if limit is not None and cfg.segment_length > limit:
-            raise ConfigError(
-                f"PreferenceEnv: segment_length={cfg.segment_length} is longer than the env's time "
-                f"limit of {limit} steps ({env.spec.id}), so no segment would ever be complete; "
-                f"use segment_length <= {limit}"
-            )
+        check_segment_fits("PreferenceEnv", cfg.segment_length, env)
         self.session = PreferenceSession(
             env.observation_space,
             env.action_space,

@@ -10,6 +10,7 @@ import numpy as np
 from gymnasium.vector import AutoresetMode, VectorEnv, VectorWrapper
 
 from pbrl_gym._api import PreferenceAPI
+from pbrl_gym.arguments import check_segment_fits
 from pbrl_gym.config import PreferenceConfig
 from pbrl_gym.errors import ConfigError, PbRLError
 from pbrl_gym.session import PreferenceSession
@@ -64,10 +65,12 @@ class PreferenceVectorEnv(VectorWrapper, PreferenceAPI):
                 f"PreferenceVectorEnv supports autoreset modes NEXT_STEP and SAME_STEP; got {mode}"
             )
         self._same_step = mode == AutoresetMode.SAME_STEP
+        cfg = PreferenceConfig.resolve(config, overrides, "PreferenceVectorEnv")
+        check_segment_fits("PreferenceVectorEnv", cfg.segment_length, env)
         self.session = PreferenceSession(
             env.single_observation_space,
             env.single_action_space,
-            PreferenceConfig.resolve(config, overrides, "PreferenceVectorEnv"),
+            cfg,
             who="PreferenceVectorEnv",
             num_streams=env.num_envs,
             teacher=teacher,

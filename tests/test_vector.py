@@ -96,6 +96,20 @@ def test_vector_env_type_is_checked():
         PreferenceVectorEnv(gym.make("Pendulum-v1"))
 
 
+@pytest.mark.parametrize(
+    "make",
+    [
+        lambda: gym.make_vec("Pendulum-v1", num_envs=2),
+        lambda: gym.vector.SyncVectorEnv([lambda: gym.make("Pendulum-v1")] * 2),  # no spec
+    ],
+)
+def test_vector_segment_longer_than_the_time_limit_is_refused(make):
+    with pytest.raises(ConfigError, match=r"PreferenceVectorEnv: segment_length=201 is longer "
+                       r"than the env's time limit of 200 steps \(Pendulum-v1\)"):  # fmt: skip
+        PreferenceVectorEnv(make(), segment_length=201)
+    assert PreferenceVectorEnv(make(), segment_length=200).session.segment_length == 200
+
+
 def test_reward_input_normalisation_option_reaches_the_vector_session():
     venv = PreferenceVectorEnv(gym.make_vec("Pendulum-v1", num_envs=2), normalize_inputs=False)
     assert not venv.session.reward_model.config.normalize_inputs

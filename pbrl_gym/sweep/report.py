@@ -308,6 +308,21 @@ def _markdown(per_task: Any, scores: list[dict], prob: list[dict], notes: list[s
     return "\n".join(lines) + "\n"
 
 
+def _check_methods(table: Any, baseline: str | None, pairs: list[tuple[str, str]] | None) -> None:
+    """Refuse a named baseline or pair method that no trial in ``table`` ran."""
+    ran = sorted(set(table["method"]))
+    named = [("baseline", baseline)] if baseline else []
+    for x, y in pairs or []:
+        if x == y:
+            raise ConfigError(f"report: pair {x}:{y} compares a method with itself; expected "
+                              "two different methods.")  # fmt: skip
+        named += [(f"pair {x}:{y}", x), (f"pair {x}:{y}", y)]
+    for what, method in named:
+        if method not in ran:
+            raise ConfigError(f"report: {what} names method {method!r}, which no trial of "
+                              f"this sweep ran; expected one of {ran}.")  # fmt: skip
+
+
 def report(
     sweep_dir: str,
     *,
@@ -335,12 +350,16 @@ def report(
         ``{"markdown": ..., "scores": [...], "improvement": [...], "files": [...]}``.
 
     Raises:
-        ConfigError: No trials under ``sweep_dir``.
+        ConfigError: No trials under ``sweep_dir``; ``reps`` below 1; a ``baseline`` or a
+            method of ``pairs`` that no trial ran, or a pair of a method with itself.
     """
     import pandas as pd
 
     from pbrl_gym.sweep import plots as charts
 
+    if isinstance(reps, bool) or not isinstance(reps, int) or reps < 1:
+        raise ConfigError(f"report: reps={reps!r}; expected an int >= 1 bootstrap samples.")
+    explicit = baseline
     if baseline == "":
         plan = os.path.join(sweep_dir, "sweep.json")
         baseline = "sac-true"
@@ -348,6 +367,7 @@ def report(
             with open(plan, encoding="utf-8") as f:
                 baseline = json.load(f).get("baseline")
     table = gather(sweep_dir, recorded)
+    _check_methods(table, explicit, pairs)
     out = os.path.join(sweep_dir, "report")
     os.makedirs(out, exist_ok=True)
     files = [os.path.join(out, "results.csv")]

@@ -124,6 +124,32 @@ def test_report_cli_parquet_and_bad_pair(sweep_dir, capsys):
     assert "--pair 'star': expected X:Y" in capsys.readouterr().err
 
 
+@pytest.mark.parametrize(
+    ("flags", "message"),
+    [
+        (
+            ["--pair", "star:pebbel"],
+            r"pair star:pebbel names method 'pebbel', which no trial "
+            r"of this sweep ran; expected one of \['sac-true', 'star'\]",
+        ),
+        (["--pair", "star:star"], r"pair star:star compares a method with itself"),
+        (["--baseline", "sac-ture"], r"baseline names method 'sac-ture'"),
+        (["--reps", "0"], r"reps=0; expected an int >= 1 bootstrap samples"),
+    ],
+)
+def test_report_refuses_names_no_trial_ran_and_no_bootstrap(sweep_dir, capsys, flags, message):
+    import argparse
+    import re
+
+    from pbrl_gym.sweep.cli import add_report_arguments
+
+    parser = argparse.ArgumentParser()
+    add_report_arguments(parser)
+    assert run_report_command(parser.parse_args([str(sweep_dir), "--no-plots", *flags])) == 2
+    assert re.search(message, capsys.readouterr().err)
+    assert not (sweep_dir / "report").exists()  # refused before anything is written
+
+
 def test_an_empty_folder_is_refused(tmp_path):
     with pytest.raises(ConfigError, match=r"report\('.*'\): expected trial folders written by "
                                           r"pbrl-gym sweep"):  # fmt: skip

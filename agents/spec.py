@@ -242,7 +242,8 @@ def preference_config(spec: TrainSpec) -> PreferenceConfig | None:
     true reward.
 
     Raises:
-        ConfigError: A setting given for a true-reward algorithm, or one the algorithm fixes.
+        ConfigError: A setting given for a true-reward algorithm, one the algorithm fixes, or
+            ``max_feedback=0`` (no labels) for a learned-reward one.
     """
     algo = algo_of(spec)
     given = dict(spec.preference)
@@ -260,6 +261,12 @@ def preference_config(spec: TrainSpec) -> PreferenceConfig | None:
                 f"{_flag(name)}={given[name]}: --algo {spec.algo} is defined by {name}="
                 f"{algo.preference[name]} (it is an ablation); use --algo star to set it."
             )
+    if given.get("max_feedback") == 0:
+        raise ConfigError(
+            f"--max-feedback 0: --algo {spec.algo} learns its reward from labels, and with none "
+            "it would train on an untrained reward; expected >= 1 (or --algo sac-true for the "
+            "true reward)."
+        )
     # The agent runs the feedback schedule; the env asks only when the agent says so.
     given.pop("feedback_every", None)
     return PreferenceConfig(**{**algo.preference, **given})

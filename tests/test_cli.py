@@ -512,6 +512,7 @@ def test_resume_refuses_the_flags_it_would_ignore(finished_run, capsys, extra, m
         (["--seed", "-1"], r"expected seed >= 0; got seed=-1"),
         (["--device", "foo"], r"expected device 'cpu', 'cuda', 'cuda:N' or 'mps'; got 'foo'"),
         (["--env-kwargs", '{"foo": 1}'], r"--env-kwargs \{\"foo\": 1\}: Pendulum-v1 does not take"),
+        (["--max-feedback", "0"], r"--max-feedback 0: --algo star learns its reward from labels"),
     ],
 )
 def test_bad_train_values_are_refused_before_anything_runs(tmp_path, capsys, flags, match):

@@ -45,8 +45,8 @@ def _flag_args(flags: dict[str, Any]) -> list[str]:
 
 
 def _check_trial(env: str, algo: str, seed: int, flags: dict[str, Any], where: str) -> None:
-    """Build the trial's TrainSpec and preference settings, so that a flag ``pbrl-gym train``
-    would refuse for this algorithm fails before anything runs."""
+    """Build the trial's TrainSpec, preference settings and agent config, so that a flag
+    ``pbrl-gym train`` would refuse for this algorithm fails before anything runs."""
     from agents.spec import TrainSpec, preference_config
 
     pref_names, agent_names = preference_flags(), agent_flags()
@@ -55,9 +55,40 @@ def _check_trial(env: str, algo: str, seed: int, flags: dict[str, Any], where: s
     agent = {k: v for k, v in flags.items() if k in agent_names}
     try:
         spec = TrainSpec(env=env, algo=algo, seed=seed, preference=pref, agent=agent, **own)
-        preference_config(spec)
+        cfg = preference_config(spec)
+        _check_agent_config(spec)
+        limit = _time_limit(env)
+        if cfg is not None and limit is not None and cfg.segment_length > limit:
+            raise ConfigError(
+                f"segment_length={cfg.segment_length} is longer than {env}'s time limit of "
+                f"{limit} steps, so no segment would ever be complete; expected <= {limit}"
+            )
     except ConfigError as exc:
         raise ConfigError(f"sweep file: trial {where}: {exc}") from None
+
+
+def _check_agent_config(spec: Any) -> None:
+    """Build the agent config ``pbrl-gym train`` would (for continuous actions, or for discrete
+    ones when the algorithm has no continuous version), without making the env."""
+    import gymnasium as gym
+
+    from agents import registry
+    from agents.spec import agent_config, resolve
+
+    try:
+        name, overrides = resolve(spec, gym.spaces.Box(-1.0, 1.0, (1,)))
+    except ConfigError:
+        name, overrides = resolve(spec, gym.spaces.Discrete(2))
+    agent_config(registry.get(name), spec, overrides)
+
+
+def _time_limit(env_id: str) -> int | None:
+    """The registered time limit of a Gymnasium id, None when it is not registered here (suite
+    ids register when their suite is made) or has none."""
+    import gymnasium as gym
+
+    registered = gym.envs.registry.get(env_id)
+    return None if registered is None else registered.max_episode_steps
 
 
 def _is_preference_based(algo: str) -> bool:

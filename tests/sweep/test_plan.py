@@ -66,6 +66,28 @@ def test_a_setting_train_would_refuse_names_the_trial(tmp_path):
         plan_trials(spec, tmp_path)
 
 
+@pytest.mark.parametrize(
+    ("algo", "flags", "message"),
+    [
+        ("star", {"beta": -3.0}, r"star/seed-3: STARConfig.beta=-3.0: expected > 0"),
+        ("pebble", {"gamma": 1.5}, r"pebble/seed-3: \w+Config: expected 0 < gamma <= 1"),
+        (
+            "star",
+            {"segment_length": 500},
+            r"star/seed-3: segment_length=500 is longer than "
+            r"Pendulum-v1's time limit of 200 steps",
+        ),
+        ("star", {"max_feedback": 0}, r"star/seed-3: --max-feedback 0: --algo star learns"),
+    ],
+)
+def test_agent_settings_train_would_refuse_are_refused_at_planning(tmp_path, algo, flags,
+                                                                   message):  # fmt: skip
+    spec = parse_sweep({**SPEC, "algos": [algo], "overrides": [],
+                        "tasks": [{"env": "Pendulum-v1", **flags}]})  # fmt: skip
+    with pytest.raises(ConfigError, match=message):
+        plan_trials(spec, tmp_path)
+
+
 def test_status_follows_the_files(tmp_path):
     trial = plan_trials(parse_sweep(SPEC), tmp_path)[0]
     assert trial_status(trial) == "new"

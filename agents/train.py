@@ -44,6 +44,7 @@ import torch
 
 from agents import registry
 from agents.common.envs import make_base_env, make_env
+from agents.common.run_folder import replace_earlier_run
 from agents.evaluation import evaluate
 from agents.presets import with_env_defaults
 from agents.spec import (
@@ -175,15 +176,13 @@ def _prepare_fresh_run(out: str, overwrite: bool) -> None:
     not match the new config.json, would mislead)."""
     names = list(RUN_FILES)
     names += [n for n in os.listdir(out) if n.startswith("train-resume-") and n.endswith(".rrd")]
-    stale = [n for n in names if os.path.exists(os.path.join(out, n))]
-    if stale and not overwrite:
-        raise ConfigError(
-            f"--out {out}: the folder holds an earlier run ({', '.join(stale)}); continue it with "
-            f"`pbrl-gym train --resume {out}`, replace it with --overwrite, or choose another "
-            "--out."
-        )
-    for n in stale:
-        os.remove(os.path.join(out, n))
+
+    def refusal(stale: list[str]) -> str:
+        return (f"--out {out}: the folder holds an earlier run ({', '.join(stale)}); continue it "
+                f"with `pbrl-gym train --resume {out}`, replace it with --overwrite, or choose "
+                "another --out.")  # fmt: skip
+
+    stale = replace_earlier_run(out, names, overwrite, refusal)
     if stale:
         print(f"{out}: removed the earlier run's {', '.join(stale)} (--overwrite)", file=sys.stderr)
 

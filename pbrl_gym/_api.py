@@ -7,6 +7,7 @@ from typing import Any
 
 import torch
 
+from pbrl_gym._files import save_atomic
 from pbrl_gym.config import PreferenceConfig
 from pbrl_gym.errors import StoreError
 from pbrl_gym.pairs import PairBatch
@@ -125,9 +126,7 @@ class PreferenceAPI:
             raise FileNotFoundError(
                 f"save({os.fspath(path)!r}): no folder {folder!r}; create it first"
             )
-        tmp = f"{os.fspath(path)}.tmp"
-        torch.save(self.state_dict(), tmp)
-        os.replace(tmp, path)
+        save_atomic(self.state_dict(), path)
 
     def load(self, path: str | os.PathLike[str]) -> None:
         """Restore a file written by :meth:`save` into this env.

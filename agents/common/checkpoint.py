@@ -10,13 +10,11 @@ Example:
 
 from __future__ import annotations
 
-import os
 from collections.abc import Callable
 from dataclasses import fields, is_dataclass
 from typing import Any, get_type_hints
 
-import torch
-
+from pbrl_gym._files import save_atomic
 from pbrl_gym.errors import ConfigError
 
 __all__ = ["FORMAT", "check_format", "config_from_dict", "rebuild", "save_atomic"]
@@ -35,13 +33,6 @@ def check_format(checkpoint: dict[str, Any], who: str) -> None:
             f"{who} checkpoint has format version {found}; this pbrl-gym reads version "
             f"{FORMAT}. Load it with the pbrl-gym version that wrote it, or train again."
         )
-
-
-def save_atomic(state: dict[str, Any], path: str | os.PathLike[str]) -> None:
-    """``torch.save(state, path)`` through a temporary file, so a crash never leaves half a file."""
-    tmp = os.fspath(path) + ".tmp"
-    torch.save(state, tmp)
-    os.replace(tmp, path)
 
 
 def config_from_dict(cls: type, d: dict[str, Any]) -> Any:

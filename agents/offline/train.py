@@ -37,6 +37,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from agents.common.run_folder import replace_earlier_run
 from agents.evaluation import evaluate
 from agents.offline.agent import OfflineAgent, OfflineConfig
 from agents.offline.data import OfflineDataset, load_dataset
@@ -102,15 +103,12 @@ def _prepare_out(outdir: Path, overwrite: bool) -> None:
     which removes that run's files first."""
     if outdir.exists() and not outdir.is_dir():
         raise ConfigError(f"train_offline out={str(outdir)!r}: expected a folder; it is a file.")
-    used = [n for n in RUN_FILES if (outdir / n).exists()]
-    if used and not overwrite:
-        raise ConfigError(
-            f"train_offline out={str(outdir)!r} holds an earlier run ({', '.join(used)}); use "
-            "another folder, or overwrite=True (--overwrite) to replace it."
-        )
-    for name in used:
-        for path in outdir.glob(name + "*"):  # prefs.sqlite-wal / -shm too
-            path.unlink()
+
+    def refusal(used: list[str]) -> str:
+        return (f"train_offline out={str(outdir)!r} holds an earlier run ({', '.join(used)}); "
+                "use another folder, or overwrite=True (--overwrite) to replace it.")  # fmt: skip
+
+    replace_earlier_run(outdir, RUN_FILES, overwrite, refusal)
     outdir.mkdir(parents=True, exist_ok=True)
 
 

@@ -102,6 +102,7 @@ class DiscreteAgent:
 
     Example:
         >>> import gymnasium as gym
+        >>> from agents.discrete_agents import TrueRewardDQN
         >>> cfg = DiscreteAgentConfig(dqn=DQNConfig(hidden_sizes=(16,), batch_size=16),
         ...                           seed_steps=20)
         >>> agent = TrueRewardDQN(gym.make("FrozenLake-v1"), cfg, seed=0).learn(50)

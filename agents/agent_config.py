@@ -17,6 +17,7 @@ from agents.conservative import STARConfig
 from agents.sac import SACConfig
 from agents.td3 import TD3Config
 from pbrl_gym.errors import ConfigError
+from pbrl_gym.sampling import SAMPLERS
 
 __all__ = ["AgentConfig"]
 
@@ -46,6 +47,9 @@ class AgentConfig:
     """Env steps between feedback rounds after the first (K in Algorithm 1)."""
     queries_per_feedback: int | None = None
     """Pairs per feedback round; None uses the env's ``queries_per_feedback``."""
+    first_round_sampler: str | None = "uniform"
+    """Query sampler of the first feedback round (PEBBLE's code: uniform, since the ensemble's
+    disagreement means nothing before it has seen a label); None: the env's ``sampler``."""
     reset_critic: bool = True
     """Re-initialise the critic when reward learning starts (PEBBLE)."""
     reset_actor: bool = False
@@ -68,6 +72,11 @@ class AgentConfig:
     policy gradient are sensitive to tiny reward scales."""
 
     def __post_init__(self) -> None:
+        if self.first_round_sampler is not None and self.first_round_sampler not in SAMPLERS:
+            raise ConfigError(
+                f"AgentConfig.first_round_sampler={self.first_round_sampler!r}: expected None or "
+                f"one of {sorted(SAMPLERS)}."
+            )
         if self.backbone not in ("td3", "sac"):
             raise ConfigError(f"AgentConfig.backbone={self.backbone!r}: expected 'td3' or 'sac'.")
         for name in ("buffer_size", "feedback_every", "knn_k", "log_every"):

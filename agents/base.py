@@ -245,12 +245,12 @@ class OffPolicyAgent:
     def _maybe_feedback(self, t: int, log: Logger) -> None:
         run_feedback(self.schedule, self.pref_env, self.cfg.queries_per_feedback, t, log,
                      self._start_reward_learning, self._after_first_round,
-                     self.feedback_round)  # fmt: skip
+                     self.feedback_round, self.cfg.first_round_sampler)  # fmt: skip
 
-    def feedback_round(self, n: int | None) -> dict[str, Any] | None:
-        """Ask the env for one round of ``n`` labels (``env.request_feedback``); agents that
-        choose their queries otherwise (QPA) override it."""
-        return self.pref_env.request_feedback(n)
+    def feedback_round(self, n: int | None, sampler: str | None = None) -> dict[str, Any] | None:
+        """Ask the env for one round of ``n`` labels (``env.request_feedback``, with ``sampler``
+        or the env's own); agents that choose their queries otherwise (QPA) override it."""
+        return self.pref_env.request_feedback(n, sampler)
 
     def _start_reward_learning(self) -> None:
         if self.cfg.reset_critic and self.cfg.pretrain_steps > 0:
@@ -321,7 +321,7 @@ class OffPolicyAgent:
         info: dict[str, float] = {}
         if entropy_reward:
             particles = torch.from_numpy(self.replay.obs[: self.replay.size]).to(self.device)
-            batch["reward"] = self.entropy(batch["next_obs"], particles)
+            batch["reward"] = self.entropy(batch["obs"], particles)  # PEBBLE: r(s_t)
         if self.conservative is not None and not self.pretraining:
             if self.num_steps % self.conservative.cfg.update_every == 0:
                 info.update(self._update_conservative(batch, n_step))

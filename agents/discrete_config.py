@@ -14,6 +14,7 @@ from typing import Any
 from agents.common.checkpoint import config_from_dict
 from agents.discrete_losses import RegularizedTDConfig, TDConfig
 from pbrl_gym.errors import ConfigError
+from pbrl_gym.sampling import SAMPLERS
 
 __all__ = ["DQNConfig", "DiscreteAgentConfig"]
 
@@ -110,6 +111,9 @@ class DiscreteAgentConfig:
     """Env steps between feedback rounds after the first (Table 8b: 5000)."""
     queries_per_feedback: int | None = None
     """Pairs per round; None uses the env's ``queries_per_feedback``."""
+    first_round_sampler: str | None = "uniform"
+    """Query sampler of the first feedback round (PEBBLE's code: uniform, since the ensemble's
+    disagreement means nothing before it has seen a label); None: the env's ``sampler``."""
     reset_q: bool = True
     """Re-initialise Q_theta when reward learning starts (PEBBLE's critic reset)."""
     knn_k: int = 5
@@ -128,6 +132,11 @@ class DiscreteAgentConfig:
     reward or to the pre-training's entropy reward."""
 
     def __post_init__(self) -> None:
+        if self.first_round_sampler is not None and self.first_round_sampler not in SAMPLERS:
+            raise ConfigError(
+                f"DiscreteAgentConfig.first_round_sampler={self.first_round_sampler!r}: "
+                f"expected None or one of {sorted(SAMPLERS)}."
+            )
         RegularizedTDConfig(self.dqn.gamma, self.eta, self.temperature)
         for name in ("graph_batch_size", "buffer_size", "feedback_every", "knn_k", "log_every"):
             if getattr(self, name) < 1:

@@ -307,7 +307,8 @@ class DiscreteAgent:
 
     def _maybe_feedback(self, t: int, log: Any) -> None:
         run_feedback(self.schedule, self.pref_env, self.cfg.queries_per_feedback, t, log,
-                     self._start_reward_learning, dict)  # fmt: skip
+                     self._start_reward_learning, dict,
+                     first_sampler=self.cfg.first_round_sampler)  # fmt: skip
 
     def _start_reward_learning(self) -> None:
         if self.cfg.reset_q and self.cfg.pretrain_steps > 0:
@@ -367,8 +368,9 @@ class DiscreteAgent:
             if self.cfg.pretrain_steps > 0:
                 n = len(self.memory)
                 idx = self.rng.integers(0, n, size=min(n, self.cfg.entropy_particles))
-                particles = self._encode(self.memory.obs[self.memory.src[idx]])
-                batch["reward"] = self.entropy(batch["next_obs"], particles)
+                sample = self._encode(self.memory.obs[self.memory.src[idx]])
+                particles = torch.cat([batch["obs"], sample])  # each state among the particles
+                batch["reward"] = self.entropy(batch["obs"], particles)
             loss, info = td_loss(batch, self.nets, self.loss_cfg)
         elif self.uses_graph_q:
             t0 = time.perf_counter()

@@ -96,8 +96,9 @@ class QPA(PEBBLE):
         """Steps of the policy-aligned buffer: ``episodes`` times the episode length."""
         return self.qpa.episodes * self._episode_horizon()
 
-    def feedback_round(self, n: int | None) -> dict[str, float] | None:
-        """A feedback round whose pairs come uniformly from the last :attr:`recent_steps`."""
+    def feedback_round(self, n: int | None, sampler: str | None = None) -> dict[str, float] | None:
+        """A feedback round whose pairs come uniformly from the last :attr:`recent_steps` (every
+        round, the first included; ``sampler`` does not apply)."""
         return self.pref_env.session.request_feedback(
             n, sampler="uniform", window=self.recent_steps
         )

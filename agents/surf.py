@@ -9,12 +9,17 @@ a flag overrides each):
   at least 0.99 confident are trained on as labelled (SURF's ``threshold_u``), in batches 4x
   the labelled ones (``mu = 4``: 512 against 128), drawn from a pool of 1,000 pairs per update
   (``inv_label_ratio`` 100 x 10 queries per round, SURF's DMControl setting);
+* every epoch trained: SURF runs ``reward_update`` (200) epochs of gradient steps per round
+  with PEBBLE's stop at 97% training accuracy commented out, so the pseudo-label term keeps
+  training after the few labels are fitted;
 * temporal cropping: each segment of a pair is cut to 45 of its 50 steps at its own random
   offset at every gradient step (SURF crops 50-step queries to windows of 45-55 steps; a
   fixed 45 keeps every window inside the recorded segment).
 
 Settings from SURF's public code as run by MRN's (``RyanLiu112/MRN``, ``train_PEBBLE_semi_
-dataaug.py``: ``threshold_u=0.99 mu=4 inv_label_ratio=100``).
+dataaug.py``: ``threshold_u=0.99 mu=4 inv_label_ratio=100``, ``reward_update=200`` in its
+config). The pseudo-label loss is averaged over the whole unlabelled batch, as SURF's
+``mean(CE * mask)`` (:func:`pbrl_gym.losses.pseudo_label_loss`).
 
 Example:
     >>> import gymnasium as gym
@@ -43,8 +48,10 @@ SURF_PREFERENCE: dict[str, Any] = {
     "unlabelled_batch_size": 512,
     "unlabelled_pairs": 1000,
     "crop_steps": 5,
+    "early_stop_accuracy": None,
 }
-"""PreferenceConfig settings of ``--algo surf`` (PEBBLE's margin 0 and SURF's options)."""
+"""PreferenceConfig settings of ``--algo surf`` (PEBBLE's margin 0 and SURF's options; SURF
+trains all ``reward_updates`` epochs, without PEBBLE's stop at 97% accuracy)."""
 
 
 @register("surf")

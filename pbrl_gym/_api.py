@@ -90,9 +90,21 @@ class PreferenceAPI:
         """
         return self.session.train_reward()
 
-    def request_feedback(self, n: int | None = None) -> dict[str, float] | None:
-        """Run one feedback round with the wrapper's teacher (query, label, train, callbacks)."""
-        return self.session.request_feedback(n)
+    def request_feedback(
+        self, n: int | None = None, sampler: str | None = None
+    ) -> dict[str, float] | None:
+        """Run one feedback round with the wrapper's teacher (query, label, train, callbacks).
+
+        Args:
+            n: Pairs to ask (None: ``queries_per_feedback``), fewer when the label budget or
+                the recorded segments run short.
+            sampler: As for :meth:`query` (None: the configured one).
+
+        Returns:
+            The reward model's training info, or None when the budget is spent, fewer than two
+            complete segments are recorded, or every label of the round was skipped.
+        """
+        return self.session.request_feedback(n, sampler)
 
     def on_reward_update(self, callback: RewardCallback) -> None:
         """Register ``callback(info: dict[str, float])``, called after every reward update."""

@@ -48,7 +48,8 @@ class PreferenceConfig:
     """While no labelled pair holds a segment that runs into a terminal state and one has been
     recorded, swap one into each query batch (see ``docs/termination.md``)."""
     candidate_factor: int = 10
-    """Uncertainty samplers score this many candidate pairs per pair queried."""
+    """Candidate pairs drawn per pair queried: uncertainty samplers score them; every sampler
+    takes pairs of a segment with itself, or repeated pairs, only when the others run out."""
     buffer_capacity: int = 100_000
     """Env steps kept for segment queries (the oldest are dropped)."""
     non_finite: str = "error"

@@ -87,9 +87,11 @@ def pseudo_label_loss(
     """Semi-supervised loss on unlabelled pairs (SURF, Park et al. 2022, Eq. (4)).
 
     Every pair whose predicted preference ``sigmoid(teacher_logits)`` is at least ``threshold``
-    confident either way gets that side as a hard label, and the Bradley-Terry cross-entropy of
-    ``returns0``/``returns1`` against it is averaged over the kept pairs. Pairs below the
-    threshold contribute nothing. The labels carry no gradient (``teacher_logits`` is detached).
+    confident either way gets that side as a hard label; the loss is the Bradley-Terry
+    cross-entropy of ``returns0``/``returns1`` against it times that indicator, averaged over
+    *all* pairs (Eq. (4)'s expectation over the unlabelled pairs, and SURF's code,
+    ``mean(CE * mask)``), so that the term weighs less while few predictions are confident. The
+    labels carry no gradient (``teacher_logits`` is detached).
 
     Args:
         returns0: ``(...)`` predicted returns of segments 0 (e.g. of temporally cropped segments).
@@ -108,7 +110,7 @@ def pseudo_label_loss(
     per_pair = F.binary_cross_entropy_with_logits(
         preference_logits(returns0, returns1), labels, reduction="none"
     )
-    loss = (per_pair * keep).sum() / keep.sum().clamp_min(1.0)
+    loss = (per_pair * keep).mean()
     return loss, {"kept": keep}
 
 

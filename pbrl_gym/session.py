@@ -229,7 +229,9 @@ class PreferenceSession:
                 "env further"
             )
         score = SAMPLERS[name]
-        m = 2 * n if score is None else max(min(n * self.config.candidate_factor, 20_000), 2 * n)
+        # Unscored samplers draw as many candidates too, so that pairs of a segment with itself
+        # or repeated pairs (ranked last) are rarely needed when few segments are recorded.
+        m = max(min(n * self.config.candidate_factor, 20_000), 2 * n)
         both = None if window is None else self.segments.total_steps - int(window)
         since = both
         if name in RECENT_FIRST and both is None:
@@ -378,6 +380,10 @@ class PreferenceSession:
             raise ConfigError(
                 f"{self.who}.request_feedback needs a teacher; pass teacher=... at construction "
                 "or label query() batches yourself with give_feedback()"
+            )
+        if n is not None and (isinstance(n, bool) or not isinstance(n, int | np.integer) or n < 1):
+            raise QueryError(
+                f"{self.who}.request_feedback(n): expected None or an int n >= 1; got {n!r}"
             )
         budget = self.max_feedback - self.num_queries
         k = min(n or self.config.queries_per_feedback, budget, self.segments.num_valid_starts())

@@ -73,7 +73,8 @@ def test_pseudo_labels_keep_only_confident_pairs_and_push_them_their_way():
     r1 = torch.zeros(4, requires_grad=True)
     loss, info = pseudo_label_loss(r0, r1, teacher, threshold=0.99)
     assert info["kept"].tolist() == [1.0, 1.0, 0.0, 0.0]
-    assert loss.item() == pytest.approx(math.log(2.0))  # BCE at logit 0 for the two kept
+    # BCE at logit 0 for the two kept, averaged over all four pairs (SURF's mean(CE * mask))
+    assert loss.item() == pytest.approx(math.log(2.0) * 2 / 4)
     loss.backward()
     assert r1.grad[0] < 0 < r1.grad[1]  # descent raises R1 where segment 1 was predicted better
     assert r0.grad[0] > 0 > r0.grad[1]

@@ -87,3 +87,16 @@ def test_entropy_score_is_the_members_mean_binary_entropy():
     probs = np.array([[0.5, 0.9, 1.0], [0.5, 0.1, 1.0]])  # (M=2, N=3)
     h = -(0.9 * np.log(0.9) + 0.1 * np.log(0.1))
     np.testing.assert_allclose(entropy_score(probs), [np.log(2), h, 0.0], atol=1e-5)
+
+
+def test_uniform_queries_avoid_self_and_repeated_pairs_when_few_segments_exist():
+    env = PreferenceEnv(gym.make("Pendulum-v1"), segment_length=5, reward_updates=5, seed=0)
+    env.reset(seed=0)
+    for _ in range(8):  # 4 complete segments: 6 distinct pairs
+        env.step(env.action_space.sample())
+    bad = 0
+    for _ in range(200):
+        batch = env.query(4, sampler="uniform")
+        pairs = {tuple(sorted(p)) for p in zip(batch.segment_ids0, batch.segment_ids1, strict=True)}
+        bad += int((batch.segment_ids0 == batch.segment_ids1).sum()) + (4 - len(pairs))
+    assert bad == 0  # 2 candidates per pair once gave about 1 in 8 pairs of a segment with itself

@@ -1,7 +1,7 @@
 """PEBBLE's unsupervised pre-training reward: particle-based state entropy.
 
-The intrinsic reward of a state is the distance to its k-th nearest neighbour among the states
-in the replay buffer (a particle estimate of the state entropy, Liu & Abbeel 2021), divided by
+The intrinsic reward of a state is the distance to its k-th nearest other state in the replay
+buffer (a particle estimate of the state entropy, Liu & Abbeel 2021), divided by
 a running standard deviation of those distances, as in PEBBLE (Lee et al. 2021, Sec. 4.1).
 
 Example:
@@ -25,8 +25,8 @@ def knn_distance(
 ) -> torch.Tensor:
     """Euclidean distance from each row of ``x`` to its k-th nearest row of ``particles``.
 
-    A row of ``x`` that is also a particle counts itself at distance 0, as in PEBBLE's code,
-    so ``k=5`` means the 4th other neighbour in that case.
+    A row of ``x`` that is also a particle counts itself at distance 0, so ``k=5`` is then its
+    4th other neighbour (:class:`StateEntropyReward` asks for rank ``k + 1``, as PEBBLE does).
 
     Args:
         x: ``(B, D)`` query states.
@@ -75,17 +75,22 @@ class RunningMeanStd:
 class StateEntropyReward:
     """kNN state-entropy reward normalised by a running std (PEBBLE's pre-training reward).
 
+    The states are rows of the particles (a replay batch's observations against the buffer's),
+    so each one's nearest particle is itself at distance 0; the reward is the distance to the
+    ``k``-th *other* neighbour, rank ``k + 1`` (PEBBLE's ``torch.kthvalue(dists, k + 1)`` in
+    ``compute_state_entropy``).
+
     Args:
-        k: Neighbour rank (PEBBLE uses 5).
+        k: Neighbour rank among the other particles (PEBBLE uses 5).
     """
 
     def __init__(self, k: int = 5) -> None:
         self.k = k
         self.rms = RunningMeanStd()
 
-    def __call__(self, next_obs: torch.Tensor, particles: torch.Tensor) -> torch.Tensor:
-        """Intrinsic rewards ``(B,)`` for ``next_obs: (B, D)`` against ``particles: (N, D)``."""
+    def __call__(self, states: torch.Tensor, particles: torch.Tensor) -> torch.Tensor:
+        """Intrinsic rewards ``(B,)`` for ``states: (B, D)`` (rows of ``particles: (N, D)``)."""
         with torch.no_grad():
-            dist = knn_distance(next_obs, particles, self.k)
+            dist = knn_distance(states, particles, self.k + 1)
             self.rms.update(dist)
             return dist / self.rms.std

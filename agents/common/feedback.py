@@ -56,7 +56,8 @@ def run_feedback(
     log: Logger,
     on_start: Callable[[], None],
     after_first: Callable[[], dict[str, float]],
-    request: Callable[[int | None], dict[str, Any] | None] | None = None,
+    request: Callable[[int | None, str | None], dict[str, Any] | None] | None = None,
+    first_sampler: str | None = None,
 ) -> None:
     """At step ``t``: run the round the schedule says is due and log it as ``"feedback"``.
 
@@ -70,15 +71,19 @@ def run_feedback(
             critic reset).
         after_first: Called after the first round that labelled anything; its info is logged
             with the round (e.g. the critics' warm-up).
-        request: Runs one round of ``queries`` labels (default: ``pref_env.request_feedback``;
-            an agent that picks its own queries, such as QPA, passes its own).
+        request: ``request(queries, sampler)`` runs one round of ``queries`` labels (default:
+            ``pref_env.request_feedback``; an agent that picks its own queries, such as QPA,
+            passes its own).
+        first_sampler: Sampler of the first round (PEBBLE's: ``"uniform"``); None, and every
+            later round: the env's own.
     """
     kind = schedule.step(t)
     if kind is None:
         return
     if kind == "first":
         on_start()
-    info = (request or pref_env.request_feedback)(queries)
+    sampler = first_sampler if kind == "first" else None
+    info = (request or pref_env.request_feedback)(queries, sampler)
     if info is None:
         return
     out = {k: float(v) for k, v in info.items() if np.isscalar(v)}

@@ -33,7 +33,10 @@ def test_surf_train_applies_its_settings_and_a_flag_wins(tmp_path):
     assert pref["crop_steps"] == 2  # the flag
     assert {k: pref[k] for k in SURF_PREFERENCE if k != "crop_steps"} == {
         "margin": 0.0, "pseudo_label_threshold": 0.99, "unlabelled_batch_size": 512,
-        "unlabelled_pairs": 1000}  # fmt: skip
+        "unlabelled_pairs": 1000, "early_stop_accuracy": None}  # fmt: skip
+    rounds = [json.loads(line) for line in (tmp_path / "metrics.jsonl").read_text().splitlines()]
+    epochs = [r["epochs"] for r in rounds if r.get("event") == "feedback" and "epochs" in r]
+    assert epochs and set(epochs) == {3.0}  # every epoch trained: no early stop
     assert SURF_PREFERENCE["crop_steps"] == 5
 
 

@@ -13,6 +13,14 @@ def test_knn_distance_exact_on_a_line():
     assert d.tolist() == [2.0, 1.5]
 
 
+def test_the_reward_skips_the_state_itself_as_pebbles_kthvalue_k_plus_1():
+    particles = torch.arange(10.0).reshape(-1, 1)
+    reward = StateEntropyReward(k=2)
+    r = reward(particles[[0, 5]], particles)
+    # 0: other neighbours 1, 2 -> 2; 5: 4 and 6 at 1, 3 and 7 at 2 -> the 2nd other is at 1
+    assert (r * reward.rms.std).tolist() == pytest.approx([2.0, 1.0])
+
+
 def test_sparse_states_get_higher_reward():
     g = torch.Generator().manual_seed(0)
     particles = torch.randn(500, 2, generator=g) * 0.1

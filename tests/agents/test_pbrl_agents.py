@@ -54,6 +54,23 @@ def test_schedule_feedback_rounds_and_relabel():
     assert agent.conservative is not None
 
 
+@pytest.mark.parametrize("first", ["uniform", None])
+def test_the_first_round_draws_uniformly_and_later_rounds_use_the_envs_sampler(first):
+    env = _env()
+    samplers = []
+    request = env.request_feedback
+
+    def recording(n=None, sampler=None):
+        samplers.append(sampler)
+        return request(n, sampler)
+
+    env.request_feedback = recording
+    STAR(env, replace(_cfg(STAR), first_round_sampler=first), seed=0).learn(350)
+    assert samplers == [first, None, None]  # rounds at 100, 200, 300
+    with pytest.raises(ConfigError, match=r"first_round_sampler='best': expected None or one"):
+        replace(_cfg(STAR), first_round_sampler="best")
+
+
 def _record_act_flag(agent, flag):
     """Wrap the backbone's ``act`` to record ``(step, kwargs[flag])`` at every call."""
     seen = []

@@ -6,7 +6,8 @@ episode. The learned reward must make reaching the end worth it (the core's abso
 handling) and the agent must read the side: only then does the greedy policy walk straight to
 the goal (return -6) on both sides. Uniformly random actions score about -26, any constant
 action -18 on average, and labels flipped by the teacher teach the agent to avoid the goal.
-Seeds 0-3 all learn it (both agents) within the 3000 steps used here.
+Within the 6000 steps and 200 labels used here STAR learns it on seeds 0-5 and PEBBLE on five
+of them (not seed 3); at 3000 steps and 100 labels only about half the seeds did.
 """
 
 from __future__ import annotations
@@ -37,14 +38,14 @@ def _train(cls, eps_mistake=0.0):
     env = pbrl_gym.PreferenceEnv(
         LineWorld(two_sided=True), segment_length=8,
         teacher=pbrl_gym.ScriptedTeacher(eps_mistake=eps_mistake, seed=0),
-        queries_per_feedback=20, max_feedback=100, reward_updates=50, seed=0,
+        queries_per_feedback=20, max_feedback=200, reward_updates=50, seed=0,
     )  # fmt: skip
     cfg = DiscreteAgentConfig(
         dqn=DQNConfig(hidden_sizes=(32, 32), batch_size=32, eps_decay_steps=1500),
         seed_steps=300, pretrain_steps=300, feedback_every=300,
     )  # fmt: skip
-    agent = cls(env, cfg, seed=0).learn(3000)
-    assert env.num_feedback == 100
+    agent = cls(env, cfg, seed=0).learn(6000)
+    assert env.num_feedback == 200
     return agent
 
 

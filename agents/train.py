@@ -62,6 +62,10 @@ from pbrl_gym.errors import ConfigError, FeedbackError, PbRLError
 __all__ = ["TrainSpec", "ALGOS", "saved_spec", "schedule_for", "train"]
 
 RUN_FILES = ("config.json", "checkpoint.pt", "checkpoint.json", "eval.json", "metrics.jsonl")
+WEB_FILES = ("web_queue.sqlite", "clips")
+"""A ``--teacher web`` run's queue and clip folder (``pbrl_gym.human.teacher.QUEUE_FILE`` and
+``CLIPS_DIR``, named here so that train needs no web extra): ``--overwrite`` removes them too,
+so that a new run never trains on answers given to an earlier one."""
 
 
 class _RunLogger:
@@ -174,7 +178,7 @@ def _prepare_fresh_run(out: str, overwrite: bool) -> None:
     """Refuse a fresh run into a folder holding an earlier run unless ``overwrite``; with it,
     remove the earlier run's files (mixing two runs' metrics, or keeping a checkpoint that does
     not match the new config.json, would mislead)."""
-    names = list(RUN_FILES)
+    names = list(RUN_FILES) + list(WEB_FILES)
     names += [n for n in os.listdir(out) if n.startswith("train-resume-") and n.endswith(".rrd")]
 
     def refusal(stale: list[str]) -> str:

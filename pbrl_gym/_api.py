@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+from collections.abc import Sequence
 from typing import Any
 
 import torch
@@ -65,14 +66,16 @@ class PreferenceAPI:
         """
         return self.session.query(n, sampler)
 
-    def give_feedback(self, batch: PairBatch, labels: Any, teacher: str = "user") -> int:
+    def give_feedback(
+        self, batch: PairBatch, labels: Any, teacher: str | Sequence[str] = "user"
+    ) -> int:
         """Store labels for a query batch.
 
         Args:
             batch: What :meth:`query` returned.
             labels: ``(n,)`` probability that segment 1 is preferred: 0.0, 1.0, 0.5, or NaN
                 to skip (not stored).
-            teacher: Name stored with each label.
+            teacher: Name stored with each label, or one name per pair.
 
         Returns:
             The number of labels stored.

@@ -26,6 +26,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import uuid
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -152,13 +153,20 @@ class PairBatch:
         values = {k: v[index] for k, v in vars(self).items() if isinstance(v, np.ndarray)}
         return dataclasses.replace(self, teachers=tuple(self.teachers[i] for i in pos), **values)
 
-    def labelled(self, labels: np.ndarray, teacher: str, time: float) -> PairBatch:
-        """A copy carrying ``labels`` given by ``teacher`` at Unix time ``time``."""
+    def labelled(self, labels: np.ndarray, teacher: str | Sequence[str], time: float) -> PairBatch:
+        """A copy carrying ``labels`` given by ``teacher`` (one name, or one per pair) at Unix
+        time ``time``."""
         n = len(self)
+        teachers = (teacher,) * n if isinstance(teacher, str) else tuple(teacher)
+        if len(teachers) != n:
+            raise FeedbackError(
+                f"PairBatch.labelled: expected one teacher name or {n} (one per pair); got "
+                f"{len(teachers)}"
+            )
         return dataclasses.replace(
             self,
             labels=np.asarray(labels, np.float64).reshape(n),
-            teachers=(teacher,) * n,
+            teachers=teachers,
             times=np.full(n, float(time)),
         )
 

@@ -92,6 +92,10 @@ class SegmentBuffer:
         self._current_episode = np.arange(s, dtype=np.int64)
         self._next_episode = s
         self._steps = 0
+        self.floor = 0
+        """Segments whose first step's global index is below this are never drawn or counted
+        (a web teacher attached to a resumed run sets it: it has no states to render of the
+        steps recorded before)."""
 
     @property
     def total_steps(self) -> int:
@@ -206,7 +210,7 @@ class SegmentBuffer:
             real = run_end - j + 1  # real steps from j to the end of its episode (in the buffer)
             full = real >= t
             padded = ~full & term[run_end]
-            ok = full | padded
+            ok = (full | padded) & (self.global_index[s, pos] >= self.floor)
             streams.append(np.full(int(ok.sum()), s))
             starts.append(j[ok])
             lengths.append(np.minimum(real[ok], t))

@@ -11,7 +11,7 @@ import math
 import time
 import uuid
 import warnings
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -281,8 +281,12 @@ class PreferenceSession:
         top1[-1] = len(seg1.ids)
         return joined, top1
 
-    def give_feedback(self, batch: PairBatch, labels: Any, teacher: str = "user") -> int:
-        """Store labels for ``batch``; returns how many were stored (NaN ones are skipped)."""
+    def give_feedback(
+        self, batch: PairBatch, labels: Any, teacher: str | Sequence[str] = "user"
+    ) -> int:
+        """Store labels for ``batch`` given by ``teacher`` (one name, or one per pair); returns
+        how many were stored (NaN ones are skipped). Nothing is recorded as asked unless the
+        labels reached the store (when there is one)."""
         if not isinstance(batch, PairBatch):
             raise FeedbackError(
                 f"{self.who}.give_feedback expects the PairBatch returned by query(); "
@@ -300,19 +304,46 @@ class PreferenceSession:
                 f"{self.who}.give_feedback: this batch was drawn by {why}; label batches "
                 "returned by this wrapper's query()"
             )
+        self._check_shapes(batch)
         lab = check_labels(labels, len(batch), self.who)
         done = [i for i in batch.ids.tolist() if i in self._asked]
         if done:
             raise FeedbackError(f"{self.who}.give_feedback: this batch has already been labelled")
+        names = teacher if isinstance(teacher, str) else tuple(teacher)
+        if not isinstance(names, str) and len(names) != len(batch):
+            raise FeedbackError(
+                f"{self.who}.give_feedback: expected one teacher name or {len(batch)} (one per "
+                f"pair); got {len(names)}"
+            )
         keep = ~np.isnan(lab)
-        self._asked.update(batch.ids.tolist())
         if not keep.any():
+            self._asked.update(batch.ids.tolist())
             return 0
-        sub = batch.select(keep).labelled(lab[keep], teacher, time.time())
+        kept = (
+            names if isinstance(names, str) else [n for n, k in zip(names, keep, strict=True) if k]
+        )
+        sub = batch.select(keep).labelled(lab[keep], kept, time.time())
         if self.store is not None:
-            self.store.add(sub)
+            self.store.add(sub)  # raises before anything is recorded here
+        self._asked.update(batch.ids.tolist())
         self._pairs.append(sub)
         return int(keep.sum())
+
+    def _check_shapes(self, batch: PairBatch) -> None:
+        """Refuse a batch whose segments do not have this session's length and feature sizes
+        (e.g. imported labels made for another env), before it reaches the store."""
+        enc, t, n = self.encoder, self.segment_length, len(batch)
+        expected = {"obs0": (n, t, enc.obs_dim), "obs1": (n, t, enc.obs_dim),
+                    "act0": (n, t, enc.act_dim), "act1": (n, t, enc.act_dim),
+                    "absorbing0": (n, t), "absorbing1": (n, t)}  # fmt: skip
+        for name, shape in expected.items():
+            got = tuple(np.shape(getattr(batch, name)))
+            if got != shape:
+                raise FeedbackError(
+                    f"{self.who}.give_feedback: expected {name} of shape {shape} (segments of "
+                    f"{t} steps, {enc.obs_dim} observation and {enc.act_dim} action features); "
+                    f"got {got}. The pairs were made for another env or segment length."
+                )
 
     def pairs(self) -> PairBatch:
         """All stored pairs (restored ones first)."""
@@ -392,7 +423,10 @@ class PreferenceSession:
         batch = self.query(k, sampler, window)
         labels = self.teacher.label(batch)
         self.num_queries += k
-        stored = self.give_feedback(batch, labels, getattr(self.teacher, "name", "teacher"))
+        names = getattr(self.teacher, "pair_names", None)  # one per pair (the web teacher's)
+        if names is None or len(names) != len(batch):
+            names = getattr(self.teacher, "name", "teacher")
+        stored = self.give_feedback(batch, labels, names)
         if stored == 0 and self.num_feedback == 0:
             return None
         return self.train_reward()

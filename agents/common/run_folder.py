@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import glob
 import os
+import shutil
 from collections.abc import Callable, Sequence
 
 from pbrl_gym.errors import ConfigError
@@ -18,8 +19,8 @@ def replace_earlier_run(
     overwrite: bool,
     refusal: Callable[[list[str]], str],
 ) -> list[str]:
-    """Remove the files ``names`` (and their ``name*`` companions, e.g. SQLite's ``-wal``) of an
-    earlier run in ``out`` when ``overwrite``; returns the names found.
+    """Remove the files or folders ``names`` (and their ``name*`` companions, e.g. SQLite's
+    ``-wal``) of an earlier run in ``out`` when ``overwrite``; returns the names found.
 
     Raises:
         ConfigError: ``refusal(found)`` when some are found and not ``overwrite``.
@@ -29,5 +30,8 @@ def replace_earlier_run(
         raise ConfigError(refusal(found))
     for name in found:
         for path in glob.glob(os.path.join(glob.escape(os.fspath(out)), glob.escape(name) + "*")):
-            os.remove(path)
+            if os.path.isdir(path):
+                shutil.rmtree(path)
+            else:
+                os.remove(path)
     return found

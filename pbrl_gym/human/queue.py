@@ -53,7 +53,7 @@ NaN: skipped, never trained on)."""
 _SCHEMA = (
     "CREATE TABLE IF NOT EXISTS pairs (key TEXT PRIMARY KEY, seq INTEGER UNIQUE, round INTEGER, "
     "created REAL, needed INTEGER, status TEXT, info TEXT, payload BLOB, consumed INTEGER "
-    "DEFAULT 0)",
+    "DEFAULT 0, pair_id INTEGER)",
     "CREATE TABLE IF NOT EXISTS answers (id INTEGER PRIMARY KEY AUTOINCREMENT, key TEXT, "
     "annotator TEXT, choice TEXT, label REAL, time REAL, UNIQUE (key, annotator))",
     "CREATE TABLE IF NOT EXISTS assignments (key TEXT, annotator TEXT, at REAL, "
@@ -94,10 +94,26 @@ class LabelQueue:
             self._conn = sqlite3.connect(
                 str(self.path), isolation_level=None, check_same_thread=False, timeout=30.0
             )
+            tables = {r[0] for r in self._conn.execute(
+                "SELECT name FROM sqlite_master WHERE type = 'table'")}  # fmt: skip
+            ours = {"key", "seq", "round", "payload", "consumed"}
+            if "pairs" in tables:
+                ours -= {r[1] for r in self._conn.execute("PRAGMA table_info(pairs)")}
+            if tables and ("pairs" not in tables or ours):
+                self._conn.close()
+                raise StoreError(
+                    f"LabelQueue({str(self.path)!r}): the file is an SQLite database of another "
+                    f"kind (tables {sorted(tables)[:5]}), not a labelling queue; pass the "
+                    "web_queue.sqlite of a run folder or a new path."
+                )
             self._conn.execute("PRAGMA journal_mode=WAL")
             self._conn.execute("PRAGMA synchronous=FULL")
             for statement in _SCHEMA:
                 self._conn.execute(statement)
+            columns = {r[1] for r in self._conn.execute("PRAGMA table_info(pairs)")}
+            if "pair_id" not in columns:  # a queue written before pair ids were recorded
+                self._conn.execute("ALTER TABLE pairs ADD COLUMN pair_id INTEGER")
+                self._conn.execute("UPDATE pairs SET pair_id = -1 WHERE consumed = 1")
         except sqlite3.DatabaseError as exc:
             raise StoreError(
                 f"LabelQueue({str(self.path)!r}): cannot open it as a labelling queue ({exc}); "
@@ -166,23 +182,75 @@ class LabelQueue:
         return rows[0][0]
 
     def answered(self, keys: Sequence[str] | None = None) -> dict[str, tuple[float, str, str]]:
-        """First answer of each answered, not yet consumed pair: ``key -> (label, annotator,
-        choice)`` (label NaN for "skip"); restricted to ``keys`` if given."""
-        rows = self._query(
-            "SELECT a.key, a.label, a.annotator, a.choice FROM answers a JOIN pairs p "
+        """The answer training would take of each answered, not yet taken pair: ``key ->
+        (label, annotator, choice)``, restricted to ``keys`` if given (read only).
+
+        A pair's answer is its first one that is not "skip"; a pair every needed annotator
+        skipped gives NaN; a pair with only skips and an annotator still to come gives nothing
+        yet.
+        """
+        with self._lock:
+            return self._chosen(self._conn, keys)
+
+    def take_answers(self, pair_ids: dict[str, int]) -> dict[str, tuple[float, str, str]]:
+        """Atomically take the answers of the pairs ``key -> pair_id`` that have one (as
+        :meth:`answered` chooses it) and record that training holds them under ``pair_id``
+        (the id of the labelled pair given to the session; skips get -1). An undo between
+        :meth:`answered` and this call is therefore never lost: the answer taken is the one
+        returned here.
+
+        Returns:
+            The taken answers, ``key -> (label, annotator, choice)``.
+        """
+        with self._tx() as c:
+            taken = self._chosen(c, list(pair_ids))
+            c.executemany(
+                "UPDATE pairs SET consumed = 1, pair_id = ? WHERE key = ?",
+                [(-1 if math.isnan(v[0]) else int(pair_ids[k]), k) for k, v in taken.items()],
+            )
+        return taken
+
+    def reconcile(self, held: set[int]) -> int:
+        """Give back to the queue the taken answers whose pair ids are not in ``held`` (the ids
+        of the pairs a resumed session holds): answers taken after the checkpoint it resumed
+        from, or by a run that crashed before saving them. Returns how many came back."""
+        with self._tx() as c:
+            rows = c.execute(
+                "SELECT key, pair_id FROM pairs WHERE consumed = 1 AND pair_id >= 0"
+            ).fetchall()
+            back = [(k,) for k, pid in rows if int(pid) not in held]
+            c.executemany("UPDATE pairs SET consumed = 0, pair_id = NULL WHERE key = ?", back)
+        return len(back)
+
+    @staticmethod
+    def _chosen(
+        c: sqlite3.Connection, keys: Sequence[str] | None
+    ) -> dict[str, tuple[float, str, str]]:
+        rows = c.execute(
+            "SELECT a.key, a.label, a.annotator, a.choice, p.needed FROM answers a JOIN pairs p "
             "ON p.key = a.key WHERE p.consumed = 0 ORDER BY a.id"
-        )
+        ).fetchall()
         wanted = None if keys is None else set(keys)
+        by_key: dict[str, list[tuple]] = {}
+        for row in rows:
+            if wanted is None or row[0] in wanted:
+                by_key.setdefault(row[0], []).append(row)
         out: dict[str, tuple[float, str, str]] = {}
-        for key, label, annotator, choice in rows:
-            if key not in out and (wanted is None or key in wanted):
-                out[key] = (math.nan if label is None else float(label), annotator, choice)
+        for key, answers in by_key.items():
+            real = [a for a in answers if a[1] is not None]
+            if real:
+                out[key] = (float(real[0][1]), real[0][2], real[0][3])
+            elif len(answers) >= answers[0][4]:  # every needed annotator skipped it
+                out[key] = (math.nan, answers[0][2], answers[0][3])
         return out
 
     def mark_consumed(self, keys: Sequence[str]) -> None:
-        """Record that training has taken these pairs' answers (they can no longer be undone)."""
+        """Record that training has taken these pairs' answers (they can no longer be undone;
+        no pair id is recorded, so :meth:`reconcile` leaves them taken)."""
         with self._tx() as c:
-            c.executemany("UPDATE pairs SET consumed = 1 WHERE key = ?", [(k,) for k in keys])
+            c.executemany(
+                "UPDATE pairs SET consumed = 1, pair_id = -1 WHERE key = ?", [(k,) for k in keys]
+            )
 
     def unanswered(self) -> int:
         """Pairs without any answer."""

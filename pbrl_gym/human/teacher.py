@@ -34,7 +34,6 @@ import os
 import sys
 import threading
 import time
-from collections import defaultdict
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -172,6 +171,9 @@ class WebTeacher:
             self._say(f"labelling page open beyond this machine on {self.config.host}")
         self._say(f"labelling page: {self.server.url}")
         self.recorder: StepRecorder | None = None
+        self.pair_names: list[str] | None = None
+        """Per pair of the last :meth:`label` batch, ``web:<annotator>`` (``web`` when
+        unanswered): the names the session stores with the labels."""
         self._session: Any = None
         self._rng = np.random.default_rng(self.config.seed)
         self._round = self.queue.progress()["round"]
@@ -210,6 +212,14 @@ class WebTeacher:
         self.recorder = StepRecorder(adapter, cap)
         self._session = session
         env.step_hook = self.recorder.record
+        # A resumed session: steps recorded before now have no states to render, so queries
+        # draw only later segments; answers taken after its checkpoint go back to the queue.
+        session.segments.floor = session.segments.total_steps
+        held = session.pairs().ids if session.num_feedback else np.zeros(0, np.int64)
+        back = self.queue.reconcile(set(held.tolist()))
+        if back:
+            self._say(f"web teacher: {back} answers taken after the last checkpoint are queued "
+                      "again for training")  # fmt: skip
 
     def _start_worker(self) -> None:
         if self._worker is None:
@@ -285,11 +295,14 @@ class WebTeacher:
             self.shared.update(waiting=False, state="training")
         else:
             answers = self.queue.answered(keys)
+        taken = self.queue.take_answers({k: int(i) for k, i in zip(keys, batch.ids, strict=True)})
+        names = ["web"] * len(keys)
         for i, key in enumerate(keys):
-            if key in answers:
-                labels[i] = answers[key][0]
-        self.name = _names({a[1] for a in answers.values()})
-        self.queue.mark_consumed(list(answers))
+            if key in taken:
+                labels[i] = taken[key][0]
+                names[i] = f"web:{taken[key][1]}"
+        self.name = _names({a[1] for a in taken.values()})
+        self.pair_names = names
         return labels
 
     def _enqueue(self, batch: PairBatch) -> list[str]:
@@ -317,19 +330,22 @@ class WebTeacher:
         return keys
 
     def _commit_late(self) -> None:
-        """Give the session the answers to earlier rounds' pairs that came in since."""
-        late = self.queue.answered()
+        """Give the session the answers to earlier rounds' pairs that came in since (each
+        under its annotator's name)."""
+        late = list(self.queue.answered())
         if not late or self._session is None:
             return
-        by_name: dict[str, list[str]] = defaultdict(list)
-        for key, (label, who, _) in late.items():
-            if not math.isnan(label):
-                by_name[who].append(key)
-        for who, keys in by_name.items():
-            payloads = [decode_payload(self.queue.payload(k)) for k in keys]
-            batch = batch_from_payloads(payloads, self._session.source)
-            self._session.give_feedback(batch, [late[k][0] for k in keys], teacher=f"web:{who}")
-        self.queue.mark_consumed(list(late))
+        payloads = [decode_payload(self.queue.payload(k)) for k in late]
+        batch = batch_from_payloads(payloads, self._session.source)
+        taken = self.queue.take_answers({k: int(i) for k, i in zip(late, batch.ids, strict=True)})
+        rows = [i for i, k in enumerate(late) if k in taken and not math.isnan(taken[k][0])]
+        if not rows:
+            return
+        sub = batch.select(np.asarray(rows))
+        keys = [late[i] for i in rows]
+        self._session.give_feedback(
+            sub, [taken[k][0] for k in keys], teacher=[f"web:{taken[k][1]}" for k in keys]
+        )
 
     def close(self) -> None:
         """Stop the page and the render thread (queued pairs and answers stay on disk)."""

@@ -48,6 +48,27 @@ def test_web_teacher_on_an_env_without_restorable_states_records_frames(tmp_path
     assert len(list((out / CLIPS_DIR).glob("*.mp4"))) == 20
 
 
+def test_overwrite_removes_the_earlier_runs_queue_and_clips(tmp_path, capsys):
+    from agents.train import WEB_FILES
+
+    assert WEB_FILES == (QUEUE_FILE, CLIPS_DIR)
+    out = tmp_path / "run"
+    args = ["train", "--env", "HalfCheetah-v5", "--steps", "300", "--out", str(out),
+            "--teacher", "web", "--label-timeout", "0", "--no-rerun", *TINY]  # fmt: skip
+    assert main(args) == 2
+    queue = LabelQueue(out / QUEUE_FILE)
+    first = queue.next_pair("ana")
+    queue.submit(first["key"], "ana", "left", nonce="nonce-0001")
+    queue.close()
+    (out / CLIPS_DIR / "stale.mp4").write_bytes(b"x")
+    assert main([*args, "--overwrite", "--seed", "1"]) == 2
+    assert "web_queue.sqlite, clips (--overwrite)" in capsys.readouterr().err
+    queue = LabelQueue(out / QUEUE_FILE)
+    assert queue.answers() == [] and queue.progress()["asked_total"] == 10  # the new run's only
+    queue.close()
+    assert not (out / CLIPS_DIR / "stale.mp4").exists()
+
+
 def test_label_refuses_a_folder_without_a_queue(tmp_path, capsys):
     assert main(["label", str(tmp_path)]) == 2
     assert "no web_queue.sqlite there" in capsys.readouterr().err

@@ -119,3 +119,71 @@ def test_progress_counts_the_latest_round(queue):
 def test_add_pairs_needs_one_info_per_payload(queue):
     with pytest.raises(ValueError, match="got 2 payloads, 1 infos"):
         queue.add_pairs(1, [b"a", b"b"], [{}])
+
+
+def test_taking_answers_is_atomic_and_records_the_pair_ids(queue):
+    keys = _ready(queue, 3)
+    for i, k in enumerate(keys[:2]):
+        queue.next_pair("ana")
+        queue.submit(k, "ana", "right", nonce=f"nonce-00{i}")
+    peek = queue.answered(keys)
+    queue.undo("ana", nonce="nonce-010")  # keys[1] undone and answered anew after the peek
+    queue.submit(keys[1], "ana", "left", nonce="nonce-011")
+    taken = queue.take_answers({keys[0]: 11, keys[1]: 12, keys[2]: 13})
+    assert peek[keys[1]][2] == "right" and taken[keys[1]][2] == "left"  # the answer at take time
+    assert set(taken) == {keys[0], keys[1]} and queue.answered() == {}
+    with pytest.raises(LabelConflictError, match="already been used to train"):
+        queue.undo("ana", nonce="nonce-012")
+
+
+def test_reconcile_gives_back_answers_a_resumed_session_does_not_hold(queue):
+    keys = _ready(queue, 3)
+    for i, (k, c) in enumerate(zip(keys, ("left", "right", "skip"), strict=True)):
+        queue.next_pair("ana")
+        queue.submit(k, "ana", c, nonce=f"nonce-00{i}")
+    queue.take_answers({keys[0]: 101, keys[1]: 102, keys[2]: 103})
+    assert queue.reconcile({101}) == 1  # 102 was taken after the checkpoint; the skip stays
+    assert queue.answered() == {keys[1]: (1.0, "ana", "right")}
+    assert queue.reconcile({101}) == 0
+
+
+def test_a_skip_does_not_hide_the_other_annotators_label(queue):
+    [key] = _ready(queue, 1, overlap=[True])
+    queue.next_pair("ana")
+    queue.submit(key, "ana", "skip", nonce="nonce-001")
+    assert queue.answered() == {}  # bo is still to come
+    queue.next_pair("bo")
+    queue.submit(key, "bo", "left", nonce="nonce-002")
+    assert queue.answered() == {key: (0.0, "bo", "left")}
+
+
+def test_a_queue_written_before_pair_ids_keeps_its_taken_answers(tmp_path):
+    import sqlite3
+
+    path = tmp_path / "old.sqlite"
+    q = LabelQueue(path)
+    [key] = _ready(q, 1)
+    q.next_pair("ana")
+    q.submit(key, "ana", "left", nonce="nonce-001")
+    q.close()
+    with sqlite3.connect(path) as c:  # the earlier layout: no pair_id column, answer taken
+        c.execute("ALTER TABLE pairs DROP COLUMN pair_id")
+        c.execute("UPDATE pairs SET consumed = 1")
+    q = LabelQueue(path)
+    assert q.reconcile(set()) == 0 and q.answered() == {}
+    q.close()
+
+
+def test_another_kind_of_sqlite_file_is_refused_untouched(tmp_path):
+    import sqlite3
+
+    from pbrl_gym.errors import StoreError
+
+    path = tmp_path / "prefs.sqlite"
+    with sqlite3.connect(path) as c:
+        c.execute("CREATE TABLE pairs (id INTEGER PRIMARY KEY, obs0 BLOB)")
+    with pytest.raises(StoreError, match=r"database of another kind \(tables \['pairs'\]"):
+        LabelQueue(path)
+    with sqlite3.connect(path) as c:
+        tables = {r[0] for r in c.execute("SELECT name FROM sqlite_master WHERE type='table'")}
+    assert tables == {"pairs"}

@@ -129,3 +129,53 @@ def test_without_a_web_teacher_nothing_is_recorded(tmp_path, monkeypatch):
     assert env.num_feedback == 6
     assert env.step_hook is None and renders == []  # no state recorded, no frame drawn
     assert list(tmp_path.iterdir()) == []
+
+
+def test_answers_taken_after_the_checkpoint_come_back_when_the_run_resumes(tmp_path):
+    teacher = WebTeacher(tmp_path, WebTeacherConfig(timeout_s=0))
+    env = _env(teacher)
+    _steps(env, 20)
+    assert env.request_feedback() is None  # 3 pairs queued, nobody there yet
+    checkpoint = env.state_dict()  # the last checkpoint holds no label
+    assert teacher.wait_rendered(60)
+    _label_all(teacher, "ana", "left", 3, threading.Event())
+    env.request_feedback()  # takes ana's 3 answers; then the run is killed before a checkpoint
+    assert env.num_feedback == 3 and teacher.queue.answered() == {}
+    teacher.close()
+
+    resumed = _env(None)
+    resumed.load_state_dict(checkpoint)
+    again = WebTeacher(tmp_path, WebTeacherConfig(timeout_s=0))
+    resumed.session.teacher = again
+    again.attach(resumed)
+    assert len(again.queue.answered()) == 3  # given back to the queue, not lost
+    # no states were recorded for the steps before the resume: nothing of them is queried
+    assert resumed.session.segments.num_valid_starts() == 0
+    assert resumed.request_feedback() is None and resumed.num_queries == 3  # no budget spent
+    resumed.reset(seed=1)
+    for _ in range(20):
+        resumed.step(resumed.action_space.sample())
+    resumed.request_feedback()
+    data = resumed.preference_data()
+    assert resumed.num_feedback == 3 and set(data.teachers) == {"web:ana"}
+    assert np.array_equal(data.labels, [0.0, 0.0, 0.0])
+    again.close()
+
+
+def test_labels_of_one_round_keep_each_annotators_name(tmp_path):
+    teacher = WebTeacher(tmp_path, WebTeacherConfig(timeout_s=60, poll_s=0.05))
+    env = _env(teacher)
+    _steps(env, 20)
+    stop = threading.Event()
+    people = [threading.Thread(target=_label_all, args=(teacher, who, c, n, stop))
+              for who, c, n in (("ana", "left", 2), ("bo", "right", 1))]  # fmt: skip
+    for p in people:
+        p.start()
+    env.request_feedback()
+    for p in people:
+        p.join(timeout=30)
+    data = env.preference_data()
+    names = dict(zip(data.teachers, data.labels, strict=True))
+    assert sorted(data.teachers) == ["web:ana", "web:ana", "web:bo"]
+    assert names == {"web:ana": 0.0, "web:bo": 1.0}
+    teacher.close()

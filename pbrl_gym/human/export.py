@@ -31,11 +31,12 @@ import json
 import math
 import os
 from collections.abc import Mapping
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from pbrl_gym.errors import FeedbackError
+from pbrl_gym.errors import ConfigError, FeedbackError
 from pbrl_gym.pairs import PairBatch, new_pair_ids
 
 __all__ = [
@@ -96,11 +97,26 @@ def _batch(arrays: dict[str, np.ndarray], source: str) -> PairBatch:
 def export_labels(queue: Any, path: str | os.PathLike[str]) -> int:
     """Write every answer of ``queue`` (a :class:`~pbrl_gym.human.queue.LabelQueue`) to ``path``.
 
+    The file is written whole through a temporary file beside it (a crash leaves the old file,
+    never half a new one).
+
     Returns:
         The number of lines written.
+
+    Raises:
+        ConfigError: ``path`` is the queue's own database (or one of its ``-wal``/``-shm``
+            files) or a folder.
     """
+    target = Path(path)
+    queue_files = [Path(f"{queue.path}{x}") for x in ("", "-wal", "-shm")]
+    if target.is_dir() or any(target.resolve() == q.resolve() for q in queue_files):
+        raise ConfigError(
+            f"export_labels({str(path)!r}): expected a new .jsonl file; that is "
+            f"{'a folder' if target.is_dir() else 'the queue database itself'}."
+        )
     rows = queue.answers()
-    with open(path, "w", encoding="utf-8") as f:
+    tmp = target.with_name(target.name + ".tmp")
+    with open(tmp, "w", encoding="utf-8") as f:
         for r in rows:
             p = decode_payload(queue.payload(r["key"]))
             line = {
@@ -116,6 +132,7 @@ def export_labels(queue: Any, path: str | os.PathLike[str]) -> int:
             }
             line |= {k: p[k][0].tolist() for k in _EXPORTED}
             f.write(json.dumps(line) + "\n")
+    os.replace(tmp, target)
     return len(rows)
 
 

@@ -19,6 +19,7 @@ Example:
 
 from __future__ import annotations
 
+import hashlib
 import secrets
 from pathlib import Path
 from typing import Annotated, Any, Literal
@@ -31,7 +32,7 @@ from fastapi.staticfiles import StaticFiles
 from pydantic import BaseModel, ConfigDict, Field
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
-from pbrl_gym.errors import FeedbackError
+from pbrl_gym.errors import ConfigError, FeedbackError
 from pbrl_gym.human.queue import LabelConflictError, LabelQueue, UnknownPairError
 
 __all__ = ["create_app", "LabelRequest", "UndoRequest", "STATIC_DIR"]
@@ -83,6 +84,14 @@ def create_app(
         max_body: Largest accepted request body in bytes (larger: 413).
         status: Shared dict shown to the page as ``training`` (e.g. ``{"waiting": True}``).
     """
+    if not isinstance(token, str) or not token:
+        raise ConfigError(
+            f"create_app: expected a non-empty secret token; got {token!r}. An empty token "
+            "would let any request in."
+        )
+    cookie = f"{TOKEN_COOKIE}_{hashlib.sha256(token.encode()).hexdigest()[:12]}"
+    # one cookie name per server: cookies ignore ports, so two pages on one host never clobber
+    # each other's token
     clips = Path(clips_dir)
     shared = status if status is not None else {}
     app = FastAPI(title="pbrl-gym labelling", docs_url=None, redoc_url=None, openapi_url=None)
@@ -93,7 +102,9 @@ def create_app(
             length = request.headers.get("content-length")
             if length is None:
                 return _error(411, "request needs a Content-Length header (no chunked bodies)")
-            if not length.isdigit() or int(length) > max_body:
+            if not length.isdigit():
+                return _error(400, f"Content-Length {length!r} is not a number of bytes")
+            if int(length) > max_body:
                 return _error(413, f"request body of {length} bytes; at most {max_body} allowed")
         return await call_next(request)
 
@@ -122,7 +133,7 @@ def create_app(
         return _error(400, str(exc))
 
     def authorised(request: Request) -> None:
-        given = request.headers.get("x-token") or request.cookies.get(TOKEN_COOKIE) or ""
+        given = request.headers.get("x-token") or request.cookies.get(cookie) or ""
         if not secrets.compare_digest(given.encode(), token.encode()):
             raise StarletteHTTPException(
                 401, "missing or wrong token; open the URL with ?token=... that pbrl-gym printed"
@@ -134,14 +145,14 @@ def create_app(
     async def index(
         request: Request, token_q: Annotated[str | None, Query(alias="token")] = None
     ) -> Response:
-        given = token_q or request.cookies.get(TOKEN_COOKIE) or ""
+        given = token_q or request.cookies.get(cookie) or ""
         if not secrets.compare_digest(given.encode(), token.encode()):
             return HTMLResponse(
                 "<h1>403</h1><p>Open the page with the URL pbrl-gym printed, token included.</p>",
                 status_code=403,
             )
         page = HTMLResponse((STATIC_DIR / "index.html").read_text(encoding="utf-8"))
-        page.set_cookie(TOKEN_COOKIE, token, httponly=True, samesite="strict")
+        page.set_cookie(cookie, token, httponly=True, samesite="strict")
         return page
 
     @app.get("/api/next", dependencies=auth)

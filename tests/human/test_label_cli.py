@@ -25,6 +25,8 @@ def test_train_with_a_web_teacher_queues_rounds_and_label_exports_them(tmp_path,
     [first, *_] = [queue.next_pair("ana") for _ in range(1)]
     queue.submit(first["key"], "ana", "left", nonce="nonce-0001")
     queue.close()
+    assert main(["label", str(out), "--export", str(out / QUEUE_FILE)]) == 2  # its own file
+    assert "is the queue database itself" in capsys.readouterr().err
     assert main(["label", str(out), "--export", str(tmp_path / "l.jsonl")]) == 0
     [line] = (tmp_path / "l.jsonl").read_text().splitlines()
     row = json.loads(line)

@@ -112,3 +112,46 @@ def test_chunked_body_is_refused(setup):
 
     r = client.post("/api/undo", content=chunks(), headers={"Content-Type": "application/json"})
     assert r.status_code == 411 and "Content-Length" in r.json()["error"]
+
+
+def test_a_negative_content_length_is_a_bad_request(setup):
+    client, queue, _ = setup
+    r = client.post("/api/undo", content=b"{}", headers={"Content-Length": "-1",
+                    "Content-Type": "application/json"})  # fmt: skip
+    assert r.status_code == 400 and "is not a number of bytes" in r.json()["error"]
+
+
+def test_an_empty_token_is_refused(tmp_path):
+    from pbrl_gym.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="expected a non-empty secret token"):
+        create_app(LabelQueue(tmp_path / "q.sqlite"), tmp_path, "")
+
+
+def test_two_pages_on_one_host_keep_their_own_cookies(tmp_path):
+    """Cookies ignore ports: a browser that opens a second labelling page must stay signed in
+    on the first one."""
+    import httpx
+
+    from pbrl_gym.human.runner import LabelServer
+
+    servers = []
+    for name in "ab":
+        q = LabelQueue(tmp_path / f"{name}.sqlite")
+        [key] = q.add_pairs(1, [b"x"], [{}])
+        q.set_ready(key)
+        servers.append((LabelServer(q, tmp_path).start(), key, q))
+    (a, key_a, _), (b, _, _) = servers
+    try:
+        with httpx.Client() as browser:  # one cookie jar, as a browser has
+            assert browser.get(a.url).status_code == 200
+            assert browser.get(b.url).status_code == 200
+            base = f"http://127.0.0.1:{a.port}"
+            body = {"pair": key_a, "choice": "left", "annotator": "ana", "nonce": "nonce-0001"}
+            assert browser.get(base + "/api/next", params={"annotator": "ana"}).status_code == 200
+            assert browser.post(base + "/api/label", json=body).status_code == 200
+            assert browser.get(base + "/").status_code == 200  # a reload without ?token
+    finally:
+        for server, _, q in servers:
+            server.stop()
+            q.close()

@@ -95,6 +95,12 @@ class PreferenceStore:
                 elif found.get("schema") == "1" and not self.read_only:
                     self._migrate_v1()
                     found["schema"] = _SCHEMA_VERSION
+                elif found.get("schema") == "1":
+                    raise StoreError(
+                        f"preference store {self.path} was written by an earlier pbrl-gym "
+                        "(schema 1) and is read-only, so it cannot be upgraded in place; make "
+                        "it writable once, or open a writable copy (the labels are kept)"
+                    )
             self._check_meta(found, meta)
         except BaseException:
             self.close()

@@ -263,7 +263,7 @@ def test_stored_pairs_with_non_finite_values_are_skipped_with_a_warning(tmp_path
     assert np.isfinite(env.reward_model.input_mean).all()
 
 
-def test_a_schema_1_store_is_migrated_and_keeps_its_order(tmp_path):
+def test_a_schema_1_store_is_migrated_and_keeps_its_order(tmp_path, monkeypatch):
     import sqlite3
 
     path = tmp_path / "v1.sqlite"
@@ -282,6 +282,10 @@ def test_a_schema_1_store_is_migrated_and_keeps_its_order(tmp_path):
     conn.execute("UPDATE meta SET value = '1' WHERE key = 'schema'")
     conn.commit()
     conn.close()
+    with monkeypatch.context() as m:  # read-only: it cannot be upgraded, and says so
+        m.setattr(os, "access", lambda p, mode: False)
+        with pytest.raises(StoreError, match=r"\(schema 1\) and is read-only, so it cannot be"):
+            PreferenceEnv(gym.make("Pendulum-v1"), segment_length=5, store=path)
     got = PreferenceEnv(gym.make("Pendulum-v1"), segment_length=5, reward_updates=1,
                         store=path).preference_data()  # fmt: skip
     np.testing.assert_array_equal(got.obs0, want.obs0)

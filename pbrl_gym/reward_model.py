@@ -29,7 +29,7 @@ import torch
 
 from pbrl_gym.config import PreferenceConfig
 from pbrl_gym.ensemble import EnsembleMLP
-from pbrl_gym.errors import StoreError
+from pbrl_gym.errors import SpaceError, StoreError
 from pbrl_gym.inference import EnsembleInference
 from pbrl_gym.losses import pmr_loss, pseudo_label_loss
 from pbrl_gym.pairs import PairBatch, step_features
@@ -158,6 +158,23 @@ class RewardModel:
         """
         return self._inference.step_reward(obs_feat, act_feat)
 
+    def pair_rewards(self, batch: PairBatch) -> tuple[np.ndarray, np.ndarray]:
+        """Learned reward (ensemble mean) of every step of both segments of a query batch.
+
+        Args:
+            batch: A :class:`~pbrl_gym.PairBatch` (its arrays are already encoded features,
+                so use this rather than :meth:`relabel`, which takes raw observations).
+
+        Returns:
+            ``(r0, r1)``, each ``(n, T)`` float32; absorbing steps get 0 (the absorbing
+            state's reward).
+        """
+        x0, x1 = batch.features()
+        n, t, d = x0.shape
+        r0 = self.member_rewards(x0.reshape(n * t, d)).mean(0).reshape(n, t)
+        r1 = self.member_rewards(x1.reshape(n * t, d)).mean(0).reshape(n, t)
+        return r0.astype(np.float32), r1.astype(np.float32)
+
     def predict(
         self, obs: Any, act: Any, return_std: bool = False
     ) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
@@ -172,9 +189,8 @@ class RewardModel:
         Returns:
             ``(B,)`` float32 rewards, or ``(mean, std)``.
         """
-        return self.predict_features(
-            self.encoder.encode_obs(obs), self.encoder.encode_act(act), return_std
-        )
+        o, a = self._encode_pairs(obs, act, "predict")
+        return self.predict_features(o, a, return_std)
 
     def relabel(self, obs: Any, act: Any, chunk_size: int = 1024) -> np.ndarray:
         """Learned rewards for a whole replay buffer, in chunks (multi-threaded BLAS).
@@ -187,9 +203,19 @@ class RewardModel:
         Returns:
             ``(N,)`` float32 learned rewards, equal to :meth:`predict` up to float rounding.
         """
-        return self._inference.relabel(
-            self.encoder.encode_obs(obs), self.encoder.encode_act(act), chunk_size
-        )
+        if isinstance(chunk_size, bool) or not isinstance(chunk_size, int) or chunk_size < 1:
+            raise SpaceError(f"RewardModel.relabel: expected chunk_size >= 1; got {chunk_size!r}")
+        o, a = self._encode_pairs(obs, act, "relabel")
+        return self._inference.relabel(o, a, chunk_size)
+
+    def _encode_pairs(self, obs: Any, act: Any, who: str) -> tuple[np.ndarray, np.ndarray]:
+        o, a = self.encoder.encode_obs(obs), self.encoder.encode_act(act)
+        if o.shape[0] != a.shape[0]:
+            raise SpaceError(
+                f"RewardModel.{who}: expected as many actions as observations; got "
+                f"{o.shape[0]} observations and {a.shape[0]} actions"
+            )
+        return o, a
 
     # ------------------------------------------------------------------ training
     @torch.enable_grad()

@@ -332,3 +332,39 @@ def test_pair_probabilities_saturate_without_overflow_on_long_segments():
     np.testing.assert_array_equal(p, 0.0)
     np.testing.assert_array_equal(model.pair_probabilities(x1, x0), 1.0)
     np.testing.assert_allclose(model.pair_probabilities(x0, x0), 0.5)
+
+
+def test_pair_rewards_are_the_learned_rewards_of_the_raw_steps():
+    import gymnasium as gym
+
+    from pbrl_gym import PreferenceEnv, ScriptedTeacher
+
+    env = PreferenceEnv(gym.make("CartPole-v1"), segment_length=5, reward_updates=5,
+                        teacher=ScriptedTeacher(), seed=0)  # fmt: skip
+    env.reset(seed=0)
+    for _ in range(60):
+        _, _, term, trunc, _ = env.step(env.action_space.sample())
+        if term or trunc:
+            env.reset()
+    env.request_feedback(5)
+    batch = env.query(4)
+    r0, r1 = env.reward_model.pair_rewards(batch)
+    assert r0.shape == r1.shape == (4, 5)
+    for i in range(4):  # one-hot action features back to the env's actions
+        live = ~batch.absorbing0[i]
+        raw = env.reward_model.relabel(batch.obs0[i][live], batch.act0[i][live].argmax(1))
+        np.testing.assert_allclose(r0[i][live], raw, rtol=1e-5, atol=1e-6)
+        np.testing.assert_allclose(r0[i][~live], 0.0, atol=1e-6)  # the absorbing state
+
+
+def test_predict_and_relabel_refuse_mismatched_batches():
+    from pbrl_gym import SpaceError
+
+    model = RewardModel(ENC, PreferenceConfig(ensemble_size=2), seed=0)
+    with pytest.raises(SpaceError, match="expected as many actions as observations; got 4 "
+                                         "observations and 6 actions"):  # fmt: skip
+        model.relabel(np.zeros((4, 3)), np.zeros((6, 2)))
+    with pytest.raises(SpaceError, match="got 4 observations and 1 actions"):
+        model.predict(np.zeros((4, 3)), np.zeros((1, 2)))
+    with pytest.raises(SpaceError, match="expected chunk_size >= 1; got 0"):
+        model.relabel(np.zeros((4, 3)), np.zeros((4, 2)), chunk_size=0)

@@ -15,7 +15,7 @@ import numpy as np
 from pbrl_gym._api import PreferenceAPI
 from pbrl_gym.arguments import check_segment_fits
 from pbrl_gym.config import PreferenceConfig
-from pbrl_gym.errors import ConfigError, PbRLError
+from pbrl_gym.errors import ConfigError, PbRLError, SpaceError
 from pbrl_gym.session import PreferenceSession
 from pbrl_gym.teachers import Teacher
 
@@ -137,6 +137,8 @@ class PreferenceEnv(gym.Wrapper, gym.utils.RecordConstructorArgs, PreferenceAPI)
         true_r = float(true_reward) if isinstance(true_reward, float) else _as_float(true_reward)
         terminated = bool(terminated)
         truncated = bool(truncated)
+        if not isinstance(info, dict):
+            raise SpaceError(f"PreferenceEnv: the env's step info must be a dict; got {info!r:.60}")
         info = dict(info)
         info["true_reward"] = true_r
         if math.isfinite(float(obs_feat.sum()) + float(act_feat.sum()) + true_r):
@@ -170,4 +172,15 @@ class PreferenceEnv(gym.Wrapper, gym.utils.RecordConstructorArgs, PreferenceAPI)
 
 
 def _as_float(x: SupportsFloat) -> float:
-    return float(np.asarray(x).reshape(()))
+    try:
+        arr = np.asarray(x)
+        if arr.size != 1 or arr.dtype.kind not in "biuf":
+            raise TypeError
+        return float(arr.reshape(()))
+    except (TypeError, ValueError):
+        shape = f" of shape {np.shape(x)}" if np.ndim(x) else ""
+        raise SpaceError(
+            f"PreferenceEnv: the env's reward must be one real number; got "
+            f"{type(x).__name__}{shape} ({x!r:.60}). Wrap a multi-objective env so that it "
+            "returns a scalar reward."
+        ) from None

@@ -9,6 +9,7 @@ The reward model consumes one flat vector per step. Observations may be ``Box`` 
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -26,10 +27,10 @@ _ACT_SUPPORTED = "Box or Discrete"
 def _obs_ok(space: spaces.Space) -> bool:
     if isinstance(space, spaces.Box | spaces.Discrete):
         return True
-    if isinstance(space, spaces.Dict):
-        return all(_obs_ok(s) for s in space.spaces.values())
+    if isinstance(space, spaces.Dict):  # an empty Dict or Tuple has nothing to encode
+        return bool(space.spaces) and all(_obs_ok(s) for s in space.spaces.values())
     if isinstance(space, spaces.Tuple):
-        return all(_obs_ok(s) for s in space.spaces)
+        return bool(space.spaces) and all(_obs_ok(s) for s in space.spaces)
     return False
 
 
@@ -135,6 +136,8 @@ _BYTE = 1.0 / 255.0
 
 def _encode_one(space: spaces.Space, x: Any) -> np.ndarray:
     if isinstance(space, spaces.Box):
+        if isinstance(x, Mapping):
+            raise SpaceError(f"expected an array for {space!r}; got a dict with keys {list(x)}")
         arr = np.asarray(x, dtype=np.float32).reshape(-1)
         if arr.shape[0] != math.prod(space.shape):
             raise SpaceError(
@@ -155,7 +158,7 @@ def _encode_one(space: spaces.Space, x: Any) -> np.ndarray:
 def _batch_of_one(x: Any) -> Any:
     if isinstance(x, dict):
         return {k: _batch_of_one(v) for k, v in x.items()}
-    if isinstance(x, tuple):
+    if isinstance(x, tuple | list):  # Tuple.contains accepts lists too
         return tuple(_batch_of_one(v) for v in x)
     return np.asarray(x)[None]
 
@@ -181,9 +184,22 @@ def _encode(space: spaces.Space, x: Any, what: str) -> np.ndarray:
         out[np.arange(idx.shape[0]), idx] = 1.0
         return out
     if isinstance(space, spaces.Dict):
-        if not isinstance(x, dict):
-            raise SpaceError(f"expected a dict batch of {what}s for {space!r}; got {type(x)}")
+        if not isinstance(x, Mapping):
+            raise SpaceError(
+                f"expected a dict batch of {what}s for {space!r}; got {type(x).__name__}"
+            )
+        missing = [k for k in space.spaces if k not in x]
+        if missing:
+            raise SpaceError(
+                f"expected {what}s with the keys {list(space.spaces)} of {space!r}; "
+                f"{missing} missing (got {list(x)})"
+            )
         return np.concatenate([_encode(s, x[k], what) for k, s in space.spaces.items()], axis=1)
     if isinstance(space, spaces.Tuple):
+        if not isinstance(x, tuple | list) or len(x) != len(space.spaces):
+            got = f"{len(x)} parts" if isinstance(x, tuple | list) else type(x).__name__
+            raise SpaceError(
+                f"expected {what}s of {len(space.spaces)} parts for {space!r}; got {got}"
+            )
         return np.concatenate([_encode(s, x[i], what) for i, s in enumerate(space.spaces)], axis=1)
     raise SpaceError(f"cannot encode {what}s of {space!r}")

@@ -279,6 +279,22 @@ def _nan_after(k, where):
     return step
 
 
+@pytest.mark.parametrize(
+    ("reward", "info", "match"),
+    [
+        (np.array([1.0, -0.5]), {}, r"reward must be one real number; got ndarray of shape \(2,\)"),
+        (None, {}, "reward must be one real number; got NoneType"),
+        (1.0, None, "step info must be a dict; got None"),
+    ],
+)
+def test_rewards_and_infos_of_the_wrong_kind_are_named(reward, info, match):
+    env = PreferenceEnv(GenericTestEnv(step_func=lambda e, a: (np.zeros(3, np.float32), reward,
+                                                               False, False, info)))  # fmt: skip
+    env.reset(seed=0)
+    with pytest.raises(SpaceError, match=match):
+        env.step(env.action_space.sample())
+
+
 @pytest.mark.parametrize("where", ["obs", "reward"])
 def test_non_finite_steps_are_refused_at_the_step(where):
     env = PreferenceEnv(GenericTestEnv(step_func=_nan_after(5, where)), segment_length=4, seed=0)

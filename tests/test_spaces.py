@@ -85,3 +85,31 @@ def test_single_values_outside_the_space_are_refused():
         enc.encode_one_obs(3)
     with pytest.raises(SpaceError, match=r"expected one value of shape \(2,\) .* got \(3,\)"):
         enc.encode_one_act(np.zeros(3))
+
+
+def test_an_empty_dict_or_tuple_observation_space_is_refused():
+    from pbrl_gym.spaces import check_supported
+
+    for space in (gym.spaces.Dict({}), gym.spaces.Tuple(())):
+        with pytest.raises(SpaceError, match="needs an observation space of"):
+            check_supported(space, gym.spaces.Discrete(2), "PreferenceEnv")
+
+
+def test_tuple_observations_may_be_lists_and_misshapen_ones_are_named():
+    space = gym.spaces.Tuple((gym.spaces.Box(-1, 1, (2,)), gym.spaces.Discrete(3)))
+    enc = FeatureEncoder(space, gym.spaces.Discrete(2))
+    as_tuple = enc.encode_one_obs((np.array([0.5, -0.5], np.float32), 1))
+    np.testing.assert_array_equal(enc.encode_one_obs([np.array([0.5, -0.5], np.float32), 1]),
+                                  as_tuple)  # fmt: skip
+    with pytest.raises(SpaceError, match="expected values of 2 parts for Tuple.*; got 1 parts"):
+        enc.encode_one_obs((np.zeros(2, np.float32),))
+
+
+def test_dict_observations_missing_a_key_or_given_for_a_box_are_named():
+    space = gym.spaces.Dict({"a": gym.spaces.Box(-1, 1, (2,)), "b": gym.spaces.Discrete(3)})
+    enc = FeatureEncoder(space, gym.spaces.Discrete(2))
+    with pytest.raises(SpaceError, match=r"with the keys \['a', 'b'\].*\['b'\] missing"):
+        enc.encode_one_obs({"a": np.zeros(2, np.float32)})
+    box = FeatureEncoder(gym.spaces.Box(-1, 1, (2,)), gym.spaces.Discrete(2))
+    with pytest.raises(SpaceError, match=r"expected an array for Box.*got a dict with keys"):
+        box.encode_one_obs({"a": np.zeros(2)})

@@ -421,6 +421,7 @@ class RewardModel:
             "optimizer": self.optimizer.state_dict(),
             "generator": self._gen.get_state(),
             "num_updates": self.num_updates,
+            "action_inputs": bool(self.config.action_inputs),
         }
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
@@ -428,7 +429,7 @@ class RewardModel:
 
         Raises:
             StoreError: If the saved networks have other shapes (another env's features, or
-                another ensemble size or width).
+                another ensemble size or width), or were trained with other ``action_inputs``.
         """
         mine = {k: tuple(v.shape) for k, v in self.net.state_dict().items()}
         saved = {k: tuple(v.shape) for k, v in state["net"].items()}
@@ -438,6 +439,14 @@ class RewardModel:
                 f"this model's are {mine} ({self.in_dim} features per step, "
                 f"{self.config.ensemble_size} members, hidden {self.config.reward_hidden_sizes})."
                 " Load it into an env with the same spaces and reward settings."
+            )
+        saved_inputs = state.get("action_inputs", self.config.action_inputs)  # older states
+        if bool(saved_inputs) != bool(self.config.action_inputs):
+            raise StoreError(
+                f"RewardModel.load_state_dict: the saved model was trained with "
+                f"action_inputs={saved_inputs}; this one has action_inputs="
+                f"{self.config.action_inputs}, and would read the actions differently. Load it "
+                "with the same action_inputs."
             )
         self.net.load_state_dict(state["net"])
         self.optimizer.load_state_dict(state["optimizer"])

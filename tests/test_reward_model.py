@@ -368,3 +368,15 @@ def test_predict_and_relabel_refuse_mismatched_batches():
         model.predict(np.zeros((4, 3)), np.zeros((1, 2)))
     with pytest.raises(SpaceError, match="expected chunk_size >= 1; got 0"):
         model.relabel(np.zeros((4, 3)), np.zeros((4, 2)), chunk_size=0)
+
+
+def test_a_state_trained_with_other_action_inputs_is_refused():
+    from pbrl_gym import StoreError
+
+    with_actions = RewardModel(ENC, PreferenceConfig(ensemble_size=2), seed=0)
+    state_only = RewardModel(ENC, PreferenceConfig(ensemble_size=2, action_inputs=False), seed=1)
+    before = state_only.predict(np.zeros((2, 3)), np.ones((2, 2)))
+    with pytest.raises(StoreError, match="trained with action_inputs=True; this one has "
+                                         "action_inputs=False"):  # fmt: skip
+        state_only.load_state_dict(with_actions.state_dict())
+    np.testing.assert_array_equal(state_only.predict(np.zeros((2, 3)), np.ones((2, 2))), before)

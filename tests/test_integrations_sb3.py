@@ -91,3 +91,59 @@ def test_make_vec_env_wrappers_share_one_store(tmp_path):
     store = PreferenceStore(path, space_signature(space.observation_space, space.action_space),
                             3, 1, 10)  # fmt: skip
     assert len(store.load()) == 12
+
+
+def _pendulum(seed):
+    return PreferenceEnv(gym.make("Pendulum-v1"), segment_length=10, teacher=ScriptedTeacher(),
+                         feedback_every=150, queries_per_feedback=5, max_feedback=10,
+                         reward_updates=5, seed=seed)  # fmt: skip
+
+
+def test_each_sub_env_of_a_dummy_vec_env_is_relabelled_by_its_own_model():
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    envs = [_pendulum(0), _pendulum(1)]
+    venv = DummyVecEnv([lambda e=e: e for e in envs])
+    model = SAC("MlpPolicy", venv, learning_starts=100, train_freq=50, batch_size=32, seed=0,
+                policy_kwargs={"net_arch": [16]})  # fmt: skip
+    cb = RelabelCallback()
+    model.learn(400, callback=cb)
+    assert cb.num_relabels >= 1 and [e.num_feedback for e in envs] == [5, 5]  # 200 steps each
+    buf = model.replay_buffer
+    for i, env in enumerate(envs):
+        acts = model.policy.unscale_action(buf.actions[: buf.pos, i])
+        expected = env.reward_model.predict(buf.observations[: buf.pos, i], acts)
+        np.testing.assert_allclose(buf.rewards[: buf.pos, i], expected, atol=1e-5)
+    other = envs[0].reward_model.predict(
+        buf.observations[: buf.pos, 1], model.policy.unscale_action(buf.actions[: buf.pos, 1])
+    )
+    assert not np.allclose(buf.rewards[: buf.pos, 1], other, atol=1e-3)  # not sub-env 0's
+
+
+def test_a_subproc_vec_env_is_refused():
+    from stable_baselines3.common.vec_env import SubprocVecEnv
+
+    venv = SubprocVecEnv([lambda: _pendulum(0)] * 2, start_method="fork")
+    try:
+        model = SAC("MlpPolicy", venv, learning_starts=10, seed=0, policy_kwargs={"net_arch": [8]})
+        with pytest.raises(ConfigError, match="SubprocVecEnv, whose PreferenceEnvs"):
+            model.learn(20, callback=RelabelCallback(_pendulum(0)))
+    finally:
+        venv.close()
+
+
+def test_images_stored_channel_first_are_relabelled_in_the_envs_layout():
+    from tests.helpers import GenericTestEnv
+
+    space = gym.spaces.Box(0, 255, (36, 36, 3), np.uint8)
+    base = GenericTestEnv(observation_space=space, action_space=gym.spaces.Discrete(2))
+    env = PreferenceEnv(base, segment_length=5, teacher=ScriptedTeacher(), reward_updates=2, seed=0)
+    model = DQN("CnnPolicy", env, buffer_size=300, learning_starts=1000, seed=0)
+    model.learn(120)
+    env.request_feedback(5)
+    relabel_replay_buffer(model, env)
+    buf = model.replay_buffer
+    assert buf.observations.shape[2:] == (3, 36, 36)  # SB3's VecTransposeImage layout
+    obs = np.moveaxis(buf.observations[: buf.pos, 0], 1, -1)
+    expected = env.reward_model.predict(obs, buf.actions[: buf.pos, 0].reshape(-1))
+    np.testing.assert_allclose(buf.rewards[: buf.pos, 0], expected, atol=1e-5)

@@ -15,6 +15,7 @@ Example:
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Any
 
 import gymnasium as gym
@@ -35,11 +36,17 @@ except ImportError as exc:  # pragma: no cover - exercised only without the extr
 __all__ = ["RelabelCallback", "relabel_replay_buffer", "find_preference_env"]
 
 
-def relabel_replay_buffer(model: Any, pref_env: PreferenceEnv) -> int:
+def relabel_replay_buffer(model: Any, pref_env: PreferenceEnv | Sequence[PreferenceEnv]) -> int:
     """Overwrite the rewards of ``model.replay_buffer`` with the current learned reward.
 
     Box actions are stored by SB3 rescaled to [-1, 1]; they are mapped back to the env's bounds
-    before prediction, so relabelled rewards equal what ``pref_env.step`` would return.
+    before prediction, so relabelled rewards equal what ``pref_env.step`` would return. Images
+    that SB3 stored channel-first (``VecTransposeImage``) are turned back to the env's layout.
+
+    Args:
+        model: An SB3 off-policy algorithm.
+        pref_env: The wrapper whose reward model relabels every column of the buffer, or one
+            wrapper per sub-env (column ``i`` relabelled by sub-env ``i``'s model).
 
     Returns:
         The number of transitions relabelled.
@@ -50,26 +57,40 @@ def relabel_replay_buffer(model: Any, pref_env: PreferenceEnv) -> int:
             f"relabel_replay_buffer needs an SB3 ReplayBuffer or DictReplayBuffer; got "
             f"{type(buf).__name__}"
         )
+    n_envs = buf.n_envs
+    envs = list(pref_env) if isinstance(pref_env, Sequence) else [pref_env] * n_envs
+    if len(envs) != n_envs:
+        raise ConfigError(
+            f"relabel_replay_buffer: expected one PreferenceEnv or {n_envs} (one per sub-env "
+            f"of the buffer); got {len(envs)}"
+        )
     size = buf.buffer_size if buf.full else buf.pos
     if size == 0:
         return 0
-    n_envs = buf.n_envs
-    acts = buf.actions[:size].reshape(size * n_envs, *buf.actions.shape[2:])
-    if isinstance(pref_env.action_space, gym.spaces.Box):
-        acts = model.policy.unscale_action(acts)
-    else:
-        acts = acts.reshape(-1)
-    if isinstance(buf.observations, dict):
-        obs = {
-            k: v[:size].reshape(size * n_envs, *v.shape[2:]) for k, v in buf.observations.items()
-        }
-    else:
-        obs = buf.observations[:size].reshape(size * n_envs, *buf.observations.shape[2:])
-        if isinstance(pref_env.observation_space, gym.spaces.Discrete):
-            obs = obs.reshape(-1)
-    rewards = pref_env.reward_model.relabel(obs, acts)
-    buf.rewards[:size] = rewards.reshape(size, n_envs).astype(np.float32)
+    for i, env in enumerate(envs):
+        acts = buf.actions[:size, i]
+        if isinstance(env.action_space, gym.spaces.Box):
+            acts = model.policy.unscale_action(acts)
+        else:
+            acts = acts.reshape(-1)
+        if isinstance(buf.observations, dict):
+            obs = {k: _env_layout(v[:size, i], env.observation_space[k])
+                   for k, v in buf.observations.items()}  # fmt: skip
+        else:
+            obs = _env_layout(buf.observations[:size, i], env.observation_space)
+        buf.rewards[:size, i] = env.reward_model.relabel(obs, acts).astype(np.float32)
     return size * n_envs
+
+
+def _env_layout(obs: np.ndarray, space: gym.Space) -> np.ndarray:
+    """Stored observations ``(N, ...)`` in the layout of ``space``: Discrete ones flat, and
+    images that SB3's ``VecTransposeImage`` stored channel-first back to ``(H, W, C)``."""
+    if isinstance(space, gym.spaces.Discrete):
+        return obs.reshape(-1)
+    shape = tuple(space.shape or ())
+    if len(shape) == 3 and obs.shape[1:] == (shape[2], shape[0], shape[1]) != shape:
+        return np.moveaxis(obs, 1, -1)
+    return obs
 
 
 class RelabelCallback(BaseCallback):
@@ -79,12 +100,16 @@ class RelabelCallback(BaseCallback):
     next callback step, when the transition of the updating step is already in the buffer.
 
     Args:
-        pref_env: The wrapper whose reward model to use; found in the training env if omitted
-            (works for DummyVecEnv; pass it explicitly for SubprocVecEnv).
+        pref_env: The wrapper whose reward model to use (or one per sub-env); found in the
+            training env if omitted: with a DummyVecEnv of several PreferenceEnvs, each one's
+            model relabels its own sub-env's transitions. A SubprocVecEnv is refused: its
+            wrappers, and the reward models that learn in them, live in other processes.
         verbose: SB3 verbosity.
     """
 
-    def __init__(self, pref_env: PreferenceEnv | None = None, verbose: int = 0) -> None:
+    def __init__(
+        self, pref_env: PreferenceEnv | Sequence[PreferenceEnv] | None = None, verbose: int = 0
+    ) -> None:
         super().__init__(verbose)
         self.pref_env = pref_env
         self._pending = False
@@ -93,19 +118,40 @@ class RelabelCallback(BaseCallback):
         self.num_relabels = 0
 
     def _init_callback(self) -> None:
-        if self.pref_env is None:
-            self.pref_env = find_preference_env(self.training_env)
-        if self.pref_env is None:
+        from stable_baselines3.common.vec_env import SubprocVecEnv
+        from stable_baselines3.common.vec_env.base_vec_env import VecEnvWrapper
+
+        venv = self.training_env
+        while isinstance(venv, VecEnvWrapper):
+            venv = venv.venv
+        if isinstance(venv, SubprocVecEnv):
             raise ConfigError(
-                "RelabelCallback found no PreferenceEnv in the training env; pass it: "
-                "RelabelCallback(pref_env)"
+                "RelabelCallback: the training env is a SubprocVecEnv, whose PreferenceEnvs (and "
+                "the reward models that learn in them) live in worker processes this callback "
+                "cannot reach; use a DummyVecEnv, or one PreferenceEnv"
             )
         if not hasattr(self.model, "replay_buffer"):
             raise ConfigError(
                 f"RelabelCallback needs an off-policy algorithm with a replay buffer; got "
                 f"{type(self.model).__name__}"
             )
-        self.pref_env.on_reward_update(self._on_update)
+        if self.pref_env is None:
+            found = [find_preference_env(e) for e in getattr(venv, "envs", [venv])]
+            if not any(found):
+                raise ConfigError(
+                    "RelabelCallback found no PreferenceEnv in the training env; pass it: "
+                    "RelabelCallback(pref_env)"
+                )
+            if not all(found):
+                raise ConfigError(
+                    f"RelabelCallback: {sum(map(bool, found))} of the {len(found)} sub-envs are "
+                    "PreferenceEnvs; expected all of them (or pass pref_env=...)"
+                )
+            unique = {id(e) for e in found}
+            self.pref_env = found[0] if len(unique) == 1 else found
+        envs = self.pref_env if isinstance(self.pref_env, Sequence) else [self.pref_env]
+        for env in {id(e): e for e in envs}.values():
+            env.on_reward_update(self._on_update)
 
     def _on_update(self, info: dict[str, float]) -> None:
         # Fired inside env.step(): SB3 stores that step's transition only after the callback's
@@ -120,7 +166,10 @@ class RelabelCallback(BaseCallback):
         self.num_relabels += 1
         self.logger.record("pbrl/relabelled", n)
         self.logger.record("pbrl/reward_accuracy", self._last.get("accuracy", float("nan")))
-        self.logger.record("pbrl/labels", self.pref_env.num_feedback)
+        envs = self.pref_env if isinstance(self.pref_env, Sequence) else [self.pref_env]
+        self.logger.record(
+            "pbrl/labels", sum(e.num_feedback for e in {id(e): e for e in envs}.values())
+        )
 
     def _on_step(self) -> bool:
         if self._pending and not self._fresh:

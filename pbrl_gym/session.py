@@ -106,9 +106,12 @@ class PreferenceSession:
                 config.segment_length,
             )
             restored = self.store.load()
+            recorded = self.store.recorded_queries()  # skipped pairs counted; None: older store
+            if recorded is None and not len(restored):
+                self.store.record_queries(0)  # a new store: every round's count goes in it
+            self.num_queries = len(restored) if recorded is None else recorded
             if len(restored):
                 self._pairs.append(restored)
-                self.num_queries = len(restored)
                 self.train_reward()
 
     @property
@@ -423,6 +426,8 @@ class PreferenceSession:
         batch = self.query(k, sampler, window)
         labels = self.teacher.label(batch)
         self.num_queries += k
+        if self.store is not None:
+            self.store.record_queries(self.num_queries)
         names = getattr(self.teacher, "pair_names", None)  # one per pair (the web teacher's)
         if names is None or len(names) != len(batch):
             names = getattr(self.teacher, "name", "teacher")

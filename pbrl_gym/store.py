@@ -308,6 +308,26 @@ class PreferenceStore:
             batch = batch.select(finite)
         return batch
 
+    def record_queries(self, n: int) -> None:
+        """Record that ``n`` pairs have been asked of the teacher so far (skipped ones too), so
+        that a session reopened on this store resumes its label budget where it was.
+
+        Raises:
+            StoreError: A read-only or closed store, or a write failure.
+        """
+        if self.read_only:
+            return  # nothing can be labelled into a read-only store either
+        with self._errors("write"), self._transaction():
+            self._db.execute(
+                "INSERT OR REPLACE INTO meta VALUES ('num_queries', ?)", (str(int(n)),)
+            )
+
+    def recorded_queries(self) -> int | None:
+        """The count :meth:`record_queries` last wrote; None for a store without one."""
+        with self._errors("read"):
+            row = self._db.execute("SELECT value FROM meta WHERE key = 'num_queries'").fetchone()
+        return None if row is None else int(row[0])
+
     def info(self) -> dict[str, str]:
         """The store's metadata (signature, dims, segment length) and its pair count."""
         with self._errors("read"):

@@ -290,3 +290,34 @@ def test_a_schema_1_store_is_migrated_and_keeps_its_order(tmp_path, monkeypatch)
                         store=path).preference_data()  # fmt: skip
     np.testing.assert_array_equal(got.obs0, want.obs0)
     np.testing.assert_array_equal(got.ids, np.arange(4))
+
+
+def test_a_reopened_store_resumes_the_label_budget_with_skipped_pairs_counted(tmp_path):
+    class HalfSkips:
+        name = "half"
+
+        def label(self, batch):
+            labels = ScriptedTeacher().label(batch)
+            labels[::2] = np.nan
+            return labels
+
+    path = tmp_path / "budget.sqlite"
+    env = PreferenceEnv(gym.make("Pendulum-v1"), segment_length=5, reward_updates=1,
+                        store=path, teacher=HalfSkips(), max_feedback=10, seed=0)  # fmt: skip
+    env.reset(seed=0)
+    for _ in range(60):
+        env.step(env.action_space.sample())
+    env.request_feedback(10)
+    assert (env.num_queries, env.num_feedback) == (10, 5)
+    manual = env.query(3)
+    env.give_feedback(manual, ScriptedTeacher().label(manual))  # by hand: not a round
+    assert env.num_queries == 10
+    env.close()
+    again = PreferenceEnv(gym.make("Pendulum-v1"), segment_length=5, reward_updates=1,
+                          store=path, teacher=HalfSkips(), max_feedback=10, seed=0)  # fmt: skip
+    assert (again.num_queries, again.num_feedback) == (10, 8)  # as before closing
+    again.reset(seed=1)
+    for _ in range(30):
+        again.step(again.action_space.sample())
+    assert again.request_feedback() is None  # the budget was spent
+    again.close()

@@ -93,9 +93,10 @@ class OfflineConfig:
     normalize_obs: bool = True
     """Standardise observations by the dataset's mean and std (TD3+BC's)."""
     star: STARConfig = field(default_factory=STARConfig)
-    """STAR's conservative critic: beta of the in-sample soft maximum (Eq. (8)), eta of the
-    policy regulariser (Eq. (10)); its hidden_sizes, lr and tau are used, its batch_size is
-    this config's."""
+    """STAR's conservative critic: beta of the in-sample soft maximum (Eq. (8)), applied to the
+    rewards as given (``train_offline`` scales them once per dataset to a fixed return span, so
+    ``beta_units`` is not read), and eta of the policy regulariser (Eq. (10)); its hidden_sizes,
+    lr and tau are used, its batch_size is this config's."""
 
     def __post_init__(self) -> None:
         if not 0.0 < self.expectile < 1.0:

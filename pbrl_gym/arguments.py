@@ -17,6 +17,8 @@ from __future__ import annotations
 import os
 from typing import Any
 
+import numpy as np
+
 from pbrl_gym.config import PreferenceConfig
 from pbrl_gym.errors import ConfigError
 from pbrl_gym.teachers import Teacher
@@ -41,7 +43,9 @@ def check_arguments(who: str, config: Any, teacher: Any, store: Any, seed: Any) 
             f"{who} teacher expected an instance; got the class {teacher.__name__} (write "
             f"teacher={teacher.__name__}())"
         )
-    if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int) or seed < 0):
+    if seed is not None and (
+        isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0
+    ):
         raise ConfigError(f"{who} seed expected None or an int >= 0; got {seed!r}")
     if store is not None and not isinstance(store, (str, os.PathLike)):
         raise ConfigError(f"{who} store expected a file path (str or Path) or None; got {store!r}")

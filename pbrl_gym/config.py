@@ -23,6 +23,8 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
+
 from pbrl_gym.errors import ConfigError
 from pbrl_gym.sampling import check_sampler
 
@@ -104,6 +106,10 @@ class PreferenceConfig:
     """Pairs of recorded segments drawn uniformly for each update when pseudo-labelling."""
 
     def __post_init__(self) -> None:
+        for f in dataclasses.fields(self):  # NumPy scalars (np.float32(0.1), np.int64(25))
+            value = getattr(self, f.name)
+            if isinstance(value, np.generic):
+                object.__setattr__(self, f.name, value.item())
         ints = {
             "segment_length": (self.segment_length, 1),
             "candidate_factor": (self.candidate_factor, 1),

@@ -512,6 +512,14 @@ def test_values_of_the_wrong_type_get_clear_errors(kwargs, match):
         PreferenceEnv(gym.make("Pendulum-v1"), **kwargs)
 
 
+def test_numpy_scalars_are_taken_as_numbers():
+    env = PreferenceEnv(gym.make("Pendulum-v1"), margin=np.float32(0.1),
+                        segment_length=np.int64(5), seed=np.int64(3))  # fmt: skip
+    cfg = env.session.config
+    assert type(cfg.margin) is float and type(cfg.segment_length) is int
+    assert cfg.segment_length == 5 and cfg.margin == pytest.approx(0.1)
+
+
 def test_an_env_id_in_place_of_an_env_is_refused():
     with pytest.raises(ConfigError, match=r"PreferenceEnv wraps a gymnasium.Env; got str"):
         PreferenceEnv("Pendulum-v1")

@@ -141,7 +141,10 @@ class PreferenceEnv(gym.Wrapper, gym.utils.RecordConstructorArgs, PreferenceAPI)
             raise SpaceError(f"PreferenceEnv: the env's step info must be a dict; got {info!r:.60}")
         info = dict(info)
         info["true_reward"] = true_r
-        if math.isfinite(float(obs_feat.sum()) + float(act_feat.sum()) + true_r):
+        # the sum is the fast test; large finite values can overflow it, so confirm each part
+        if math.isfinite(float(obs_feat.sum()) + float(act_feat.sum()) + true_r) or (
+            np.isfinite(obs_feat).all() and np.isfinite(act_feat).all() and math.isfinite(true_r)
+        ):
             learned = session.reward_model.step_reward(obs_feat, act_feat)
             session.segments.add(0, obs_feat, act_feat, true_r, terminated)
         else:

@@ -102,11 +102,14 @@ class PreferenceVectorEnv(VectorWrapper, PreferenceAPI):
         true_r = np.asarray(true_rewards, dtype=np.float32)
         live = ~self._resetting
         rows = self._obs_feat.sum(1) + act_feat.sum(1) + true_r
-        if not np.isfinite(rows[live]).all():
-            for i in np.flatnonzero(live & ~np.isfinite(rows)):
+        if not np.isfinite(rows[live]).all():  # the fast test; confirm row by row (overflow)
+            parts = np.isfinite(self._obs_feat).all(1) & np.isfinite(act_feat).all(1)
+            bad = live & ~(parts & np.isfinite(true_r))
+            for i in np.flatnonzero(bad):
                 self.session.non_finite_step(self._obs_feat[i], act_feat[i], float(true_r[i]), i)
                 live[i] = False
-            info = {**info, "non_finite": live != ~self._resetting}
+            if bad.any():
+                info = {**info, "non_finite": bad}
         learned = np.zeros(self.num_envs, dtype=np.float32)
         if live.any():
             learned[live] = self.session.reward_model.predict_features(

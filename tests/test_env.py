@@ -326,6 +326,17 @@ def test_non_finite_steps_can_be_skipped_and_never_reach_the_reward_model():
     assert np.isfinite(env.reward_model.input_mean).all()
 
 
+def test_large_finite_values_are_not_taken_for_non_finite_ones():
+    big = gym.spaces.Box(-np.inf, np.inf, (2,), np.float32)
+    step = lambda e, a: (np.full(2, 3e38, np.float32), 3e38, False, e.t >= 20, {})  # noqa: E731
+    env = PreferenceEnv(GenericTestEnv(observation_space=big, step_func=step),
+                        segment_length=4, seed=0)  # fmt: skip
+    env.reset(seed=0)
+    for _ in range(5):
+        _, _, _, _, info = env.step(env.action_space.sample())  # their sum overflows float32
+    assert "non_finite" not in info and env.session.segments.total_steps == 5
+
+
 def test_segment_longer_than_the_time_limit_is_refused():
     with pytest.raises(ConfigError, match="segment_length=300 is longer than the env's time limit "
                                           r"of 200 steps \(Pendulum-v1\)"):  # fmt: skip

@@ -142,3 +142,19 @@ def test_async_vector_env_with_the_default_context_steps():
                          timeout=120)  # fmt: skip
     assert out.returncode == 0, out.stderr
     assert "stepped (2,) (2,)" in out.stdout
+
+
+def test_vector_large_finite_values_are_not_taken_for_non_finite_ones():
+    from tests.helpers import GenericTestEnv
+
+    big = gym.spaces.Box(-np.inf, np.inf, (2,), np.float32)
+
+    def make():
+        step = lambda e, a: (np.full(2, 3e38, np.float32), 3e38, False, False, {})  # noqa: E731
+        return GenericTestEnv(observation_space=big, step_func=step)
+
+    venv = PreferenceVectorEnv(gym.vector.SyncVectorEnv([make, make]), segment_length=4, seed=0)
+    venv.reset(seed=0)
+    for _ in range(5):
+        _, _, _, _, info = venv.step(venv.action_space.sample())
+    assert "non_finite" not in info and venv.session.segments.total_steps == 10

@@ -25,7 +25,7 @@ from pbrl_gym.envs.craft.dynamics import (
     STOP,
     UNFOLD,
 )
-from pbrl_gym.errors import ConfigError
+from pbrl_gym.errors import ConfigError, SpaceError
 
 STRIP = TASKS["StripShaped"]
 TWO = TASKS["SimpleTwoStory"]
@@ -297,7 +297,10 @@ def test_configuration_errors_name_the_bad_value():
         CraftEnv(render_mode="human")
     with pytest.raises(ConfigError, match=r"options\['site'\] to be a Site of size"):
         CraftEnv().reset(options={"site": "nope"})
-    with pytest.raises(ValueError, match=r"CraftEnv.step: expected an action in \[0, 11\)"):
+    for tile in ("24", 2.5):
+        with pytest.raises(ConfigError, match=r"expected an int tile >= 2 pixels"):
+            CraftEnv(tile=tile)
+    with pytest.raises(SpaceError, match=r"CraftEnv.step: expected an action in \[0, 11\)"):
         env = CraftEnv()
         env.reset(seed=0)
         env.step(11)

@@ -8,7 +8,7 @@ from gymnasium.utils.env_checker import check_env
 import pbrl_gym.envs
 from pbrl_gym.envs import SOKOBAN_IDS, register_envs
 from pbrl_gym.envs.sokoban import Room, SokobanEnv, generate_room, solve
-from pbrl_gym.errors import ConfigError
+from pbrl_gym.errors import ConfigError, SpaceError
 
 
 def _room(rows: list[str]) -> Room:
@@ -174,8 +174,11 @@ def test_errors_say_what_was_expected():
     with pytest.raises(ConfigError, match=r"Room of size \(6, 6\)"):
         env.reset(options={"room": LINE})
     env.reset(seed=0)
-    with pytest.raises(ValueError, match=r"action in \[0, 8\)"):
+    with pytest.raises(SpaceError, match=r"action in \[0, 8\)"):  # also a ValueError
         env.step(8)
+    for bad in ({"dim_room": 5}, {"dim_room": (6.0, 6)}, {"num_boxes": "2"}, {"num_boxes": 1.5}):
+        with pytest.raises(ConfigError, match="SokobanEnv: expected"):
+            SokobanEnv(**bad)
     with pytest.raises(ConfigError, match="no solvable"):
         generate_room(4, 4, 3, np.random.default_rng(0), max_tries=5)
 

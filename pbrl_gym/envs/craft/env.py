@@ -46,7 +46,7 @@ from gymnasium import spaces
 from pbrl_gym.envs.craft.blueprints import TASKS, Task
 from pbrl_gym.envs.craft.dynamics import ACTION_NAMES, Site
 from pbrl_gym.envs.craft.render import panel_shape, render_site
-from pbrl_gym.errors import ConfigError
+from pbrl_gym.errors import ConfigError, SpaceError
 
 __all__ = ["CraftEnv", "ACTION_NAMES", "observe_grid"]
 
@@ -129,8 +129,8 @@ class CraftEnv(gym.Env[np.ndarray, np.int64]):
             )
         if layout not in _LAYOUTS:
             raise ConfigError(f"CraftEnv: expected layout in {list(_LAYOUTS)}, got {layout!r}.")
-        if tile < 2:
-            raise ConfigError(f"CraftEnv: expected tile >= 2 pixels, got {tile}.")
+        if isinstance(tile, bool) or not isinstance(tile, int) or tile < 2:
+            raise ConfigError(f"CraftEnv: expected an int tile >= 2 pixels, got {tile!r}.")
         self.task = task
         self.render_mode = render_mode
         self.observation = observation
@@ -216,7 +216,7 @@ class CraftEnv(gym.Env[np.ndarray, np.int64]):
             info holds ``parts_built`` (int), ``success`` (0.0 or 1.0) and ``is_success``.
         """
         if not self.action_space.contains(action):
-            raise ValueError(
+            raise SpaceError(
                 f"CraftEnv.step: expected an action in [0, {len(ACTION_NAMES)}), got {action!r}."
             )
         before = self._built

@@ -32,7 +32,7 @@ from pbrl_gym.envs.sokoban.render import (
     one_hot_observation,
     render_frame,
 )
-from pbrl_gym.errors import ConfigError
+from pbrl_gym.errors import ConfigError, SpaceError
 
 __all__ = ["SokobanEnv", "ACTION_NAMES"]
 
@@ -88,12 +88,17 @@ class SokobanEnv(gym.Env[np.ndarray, np.int64]):
         finish_reward: float = 10.0,
         observation: str = "rgb",
     ) -> None:
-        if len(dim_room) != 2 or min(dim_room) < 4:
+        if (
+            not isinstance(dim_room, tuple | list)
+            or len(dim_room) != 2
+            or not all(isinstance(d, int) and not isinstance(d, bool) for d in dim_room)
+            or min(dim_room) < 4
+        ):
             raise ConfigError(
                 f"SokobanEnv: expected dim_room=(height, width) with both >= 4, got {dim_room!r}."
             )
-        if num_boxes < 1:
-            raise ConfigError(f"SokobanEnv: expected num_boxes >= 1, got {num_boxes}.")
+        if isinstance(num_boxes, bool) or not isinstance(num_boxes, int) or num_boxes < 1:
+            raise ConfigError(f"SokobanEnv: expected an int num_boxes >= 1, got {num_boxes!r}.")
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ConfigError(
                 f"SokobanEnv: expected render_mode in {self.metadata['render_modes']} or None, "
@@ -183,7 +188,7 @@ class SokobanEnv(gym.Env[np.ndarray, np.int64]):
             convention) and ``is_success`` (bool, Stable-Baselines3's).
         """
         if not self.action_space.contains(action):
-            raise ValueError(f"SokobanEnv.step: expected an action in [0, 8), got {action!r}.")
+            raise SpaceError(f"SokobanEnv.step: expected an action in [0, 8), got {action!r}.")
         a = int(action)
         dr, dc = DIRECTIONS[a % 4]
         pr, pc = self._player

@@ -146,6 +146,10 @@ def _encode_one(space: spaces.Space, x: Any) -> np.ndarray:
             )
         return arr * _BYTE if space.dtype == np.uint8 else arr
     if isinstance(space, spaces.Discrete):
+        if not isinstance(x, int | np.integer) or isinstance(x, bool):
+            arr = np.asarray(x)
+            if arr.shape != () or arr.dtype.kind not in "iu":
+                raise SpaceError(f"expected an integer value in {space!r}; got {x!r}")
         i = int(x) - int(space.start)
         if not 0 <= i < space.n:
             raise SpaceError(f"expected a value in {space!r}; got {x!r}")
@@ -174,7 +178,13 @@ def _encode(space: spaces.Space, x: Any, what: str) -> np.ndarray:
         arr = arr.reshape(arr.shape[0], -1)
         return arr * np.float32(_BYTE) if space.dtype == np.uint8 else arr
     if isinstance(space, spaces.Discrete):
-        idx = np.asarray(x).reshape(-1).astype(np.int64) - int(space.start)
+        raw = np.asarray(x).reshape(-1)
+        if raw.size and raw.dtype.kind not in "iu":
+            if raw.dtype.kind != "f" or not np.array_equal(raw, np.round(raw)):
+                raise SpaceError(
+                    f"expected integer {what}s in {space!r}; got an array of dtype {raw.dtype}"
+                )
+        idx = raw.astype(np.int64) - int(space.start)
         if idx.size and (idx.min() < 0 or idx.max() >= space.n):
             raise SpaceError(
                 f"expected {what}s in {space!r}; got values in [{idx.min() + space.start}, "

@@ -113,3 +113,15 @@ def test_dict_observations_missing_a_key_or_given_for_a_box_are_named():
     box = FeatureEncoder(gym.spaces.Box(-1, 1, (2,)), gym.spaces.Discrete(2))
     with pytest.raises(SpaceError, match=r"expected an array for Box.*got a dict with keys"):
         box.encode_one_obs({"a": np.zeros(2)})
+
+
+def test_discrete_values_must_be_integers():
+    enc = FeatureEncoder(gym.spaces.Box(-1, 1, (2,)), gym.spaces.Discrete(3))
+    for bad in (2.7, "2", True, np.array([1, 2])):
+        with pytest.raises(SpaceError, match="expected an integer value in Discrete"):
+            enc.encode_one_act(bad)
+    np.testing.assert_array_equal(enc.encode_one_act(np.int64(2)), [0, 0, 1])
+    np.testing.assert_array_equal(enc.encode_one_act(np.array(1)), [0, 1, 0])
+    np.testing.assert_array_equal(enc.encode_act(np.array([0.0, 2.0])), [[1, 0, 0], [0, 0, 1]])
+    with pytest.raises(SpaceError, match="expected integer actions in Discrete.*dtype float64"):
+        enc.encode_act(np.array([0.5, 2.0]))

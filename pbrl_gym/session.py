@@ -311,7 +311,10 @@ class PreferenceSession:
         lab = check_labels(labels, len(batch), self.who)
         done = [i for i in batch.ids.tolist() if i in self._asked]
         if done:
-            raise FeedbackError(f"{self.who}.give_feedback: this batch has already been labelled")
+            raise FeedbackError(
+                f"{self.who}.give_feedback: {len(done)} of these pairs were already given feedback "
+                "(labelled, or skipped with NaN); each pair takes feedback once. Query new pairs."
+            )
         names = teacher if isinstance(teacher, str) else tuple(teacher)
         if not isinstance(names, str) and len(names) != len(batch):
             raise FeedbackError(
@@ -425,6 +428,11 @@ class PreferenceSession:
             return None
         batch = self.query(k, sampler, window)
         labels = self.teacher.label(batch)
+        if np.shape(labels) not in ((k,), (k, 1)):
+            raise FeedbackError(
+                f"{self.who}.request_feedback: the teacher {type(self.teacher).__name__}.label() "
+                f"returned labels of shape {np.shape(labels)} for {k} pairs; expected ({k},)"
+            )
         self.num_queries += k
         if self.store is not None:
             self.store.record_queries(self.num_queries)

@@ -26,6 +26,7 @@ import warnings
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -334,6 +335,13 @@ class PreferenceStore:
             meta = dict(self._db.execute("SELECT key, value FROM meta").fetchall())
             count = self._db.execute("SELECT COUNT(*) FROM pairs").fetchone()[0]
         return meta | {"pairs": str(count)}
+
+    def __reduce__(self) -> Any:
+        raise StoreError(
+            f"preference store {self.path}: an open SQLite connection cannot be pickled or "
+            "copied; copy or pickle a wrapper made without store=..., or reopen the store path "
+            "in the copy"
+        )
 
     def close(self) -> None:
         """Close the connection (idempotent)."""

@@ -143,7 +143,9 @@ def test_give_feedback_validates_labels_and_skips_nan():
         env.give_feedback(b, [2, 1, 0, 1])
     assert env.give_feedback(b, [0.0, math.nan, 0.5, 1.0]) == 3
     assert env.num_feedback == 3
-    with pytest.raises(FeedbackError, match="already been labelled"):
+    with pytest.raises(
+        FeedbackError, match="4 of these pairs were already given feedback \(labelled, or skipped"
+    ):
         env.give_feedback(b, [0, 0, 0, 0])
     info = env.train_reward()
     assert {"loss", "accuracy"} <= info.keys()
@@ -563,3 +565,27 @@ def test_loading_something_that_is_not_a_saved_state_changes_nothing(tmp_path, s
         env.load(tmp_path / "missing.pt")
     with pytest.raises(FileNotFoundError, match=r"no folder .*nope.*; create it first"):
         env.save(tmp_path / "nope" / "x.pt")
+
+
+def test_a_teacher_giving_the_wrong_number_of_labels_is_named():
+    class Short:
+        def label(self, batch):
+            return np.zeros(len(batch) - 1)
+
+    env = small(gym.make("Pendulum-v1"), teacher=Short())
+    run(env, 40)
+    with pytest.raises(FeedbackError, match=r"the teacher Short.label\(\) returned labels of "
+                                            r"shape \(2,\) for 3 pairs"):  # fmt: skip
+        env.request_feedback(3)
+    assert env.num_queries == 0
+
+
+def test_a_wrapper_with_a_store_says_why_it_cannot_be_copied(tmp_path):
+    import copy
+    import pickle
+
+    env = small(gym.make("Pendulum-v1"), store=tmp_path / "s.sqlite")
+    for attempt in (copy.deepcopy, pickle.dumps):
+        with pytest.raises(StoreError, match="an open SQLite connection cannot be pickled"):
+            attempt(env)
+    env.close()

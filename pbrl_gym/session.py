@@ -315,12 +315,15 @@ class PreferenceSession:
                 f"{self.who}.give_feedback: {len(done)} of these pairs were already given feedback "
                 "(labelled, or skipped with NaN); each pair takes feedback once. Query new pairs."
             )
-        names = teacher if isinstance(teacher, str) else tuple(teacher)
-        if not isinstance(names, str) and len(names) != len(batch):
-            raise FeedbackError(
-                f"{self.who}.give_feedback: expected one teacher name or {len(batch)} (one per "
-                f"pair); got {len(names)}"
-            )
+        names = teacher
+        if not isinstance(teacher, str):
+            ok = isinstance(teacher, Sequence) and all(isinstance(t, str) for t in teacher)
+            if not ok or len(teacher) != len(batch):
+                raise FeedbackError(
+                    f"{self.who}.give_feedback: expected teacher to be one name (str) or "
+                    f"{len(batch)} names, one per pair; got {teacher!r:.80}"
+                )
+            names = tuple(teacher)
         keep = ~np.isnan(lab)
         if not keep.any():
             self._asked.update(batch.ids.tolist())

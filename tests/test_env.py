@@ -589,3 +589,14 @@ def test_a_wrapper_with_a_store_says_why_it_cannot_be_copied(tmp_path):
         with pytest.raises(StoreError, match="an open SQLite connection cannot be pickled"):
             attempt(env)
     env.close()
+
+
+@pytest.mark.parametrize("teacher", [123, None, ["a"], ("a", 5, "b", "c")])
+def test_teacher_names_must_be_one_name_or_one_per_pair(teacher):
+    env = small(gym.make("Pendulum-v1"))
+    run(env, 40)
+    batch = env.query(4)
+    with pytest.raises(FeedbackError, match="expected teacher to be one name"):
+        env.give_feedback(batch, [0, 1, 0, 1], teacher=teacher)
+    assert env.give_feedback(batch, [0, 1, 0, 1], teacher=["a", "b", "a", "b"]) == 4
+    assert env.preference_data().teachers == ("a", "b", "a", "b")

@@ -274,7 +274,6 @@ class WebTeacher:
         keys = self._enqueue(batch)
         cfg = self.config
         labels = np.full(len(batch), np.nan)
-        answers: dict[str, tuple[float, str, str]] = {}
         if cfg.timeout_s != 0:
             t0 = time.perf_counter()
             self.shared.update(waiting=True, state=f"round {self._round}: waiting")
@@ -293,8 +292,6 @@ class WebTeacher:
                 time.sleep(cfg.poll_s)
             self.wait_s += time.perf_counter() - t0
             self.shared.update(waiting=False, state="training")
-        else:
-            answers = self.queue.answered(keys)
         taken = self.queue.take_answers({k: int(i) for k, i in zip(keys, batch.ids, strict=True)})
         names = ["web"] * len(keys)
         for i, key in enumerate(keys):

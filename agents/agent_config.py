@@ -62,7 +62,8 @@ class AgentConfig:
     10000). 0: none (PEBBLE's schedule); the actor's first steps on the learned reward then
     follow freshly initialised critics."""
     knn_k: int = 5
-    """Neighbour rank of the state-entropy reward."""
+    """Rank k of the other neighbour (the state itself not counted) whose distance is the
+    state-entropy reward (PEBBLE's 5)."""
     log_every: int = 1000
     """Env steps between ``"train"`` logger events (averaged update info)."""
     normalize_reward: bool = True

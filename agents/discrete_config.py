@@ -117,9 +117,11 @@ class DiscreteAgentConfig:
     reset_q: bool = True
     """Re-initialise Q_theta when reward learning starts (PEBBLE's critic reset)."""
     knn_k: int = 5
-    """Neighbour rank of the state-entropy reward."""
+    """Rank k of the other neighbour (the state itself not counted) whose distance is the
+    state-entropy reward (PEBBLE's 5)."""
     entropy_particles: int = 2048
-    """Stored observations (drawn at random) the kNN entropy of a batch is measured against."""
+    """Stored observations (drawn at random) the kNN entropy of a batch is measured against,
+    together with the batch's own states."""
     log_every: int = 1000
     """Env steps between ``"train"`` logger events."""
     normalize_reward: bool = True

@@ -81,7 +81,8 @@ class PreferenceAPI:
             The number of labels stored.
 
         Raises:
-            FeedbackError: (a ``ValueError``) on a length mismatch or an unsupported value.
+            FeedbackError: (a ``ValueError``) on a length mismatch, an unsupported value,
+                segments of another length or feature size, or pairs given feedback before.
         """
         return self.session.give_feedback(batch, labels, teacher)
 
@@ -105,7 +106,8 @@ class PreferenceAPI:
 
         Returns:
             The reward model's training info, or None when the budget is spent, fewer than two
-            complete segments are recorded, or every label of the round was skipped.
+            complete segments are recorded, or the round stored no label and none was stored
+            before (otherwise the model retrains on the stored pairs).
         """
         return self.session.request_feedback(n, sampler)
 

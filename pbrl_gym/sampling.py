@@ -2,8 +2,9 @@
 
 Each sampler is a pure function ``score(probs) -> (N,)`` over the ensemble's predicted preference
 probabilities ``probs: (M, N)`` of ``N`` candidate pairs; the highest-scoring ``n`` are queried.
-``"uniform"`` draws ``n`` candidates at random; the uncertainty-based samplers (PEBBLE, Lee et
-al., 2021) draw ``candidate_factor * n`` candidates (10 by default) and keep the top ``n``.
+Every sampler draws ``candidate_factor * n`` candidates (10 by default); ``"uniform"`` keeps
+the first ``n`` in their random order, the uncertainty-based samplers (PEBBLE, Lee et al.,
+2021) the top ``n``. Pairs of a segment with itself, or repeated pairs, come last.
 ``"mixed"`` fills half of each batch (rounded up) with the most disputed candidates
 (``"disagreement"``) and the rest with candidates drawn at random from the remaining ones, so a
 batch holds both the pairs the ensemble argues about and a random view of the segment store.

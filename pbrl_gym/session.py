@@ -413,8 +413,8 @@ class PreferenceSession:
         teacher, store, train, fire callbacks.
 
         Returns:
-            The training info, or None when the label budget is spent, no complete segment
-            exists yet, or every label of the round was skipped.
+            The training info, or None when the label budget is spent, fewer than two complete
+            segments are recorded, or the round stored no label and none was stored before.
         """
         if self.teacher is None:
             raise ConfigError(

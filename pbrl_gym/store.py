@@ -8,7 +8,8 @@ store at once; SQLite's write lock serialises their transactions (each waits up 
 ``timeout`` seconds for another's). A store remembers the spaces and segment length it was made
 for and refuses an env that differs. It is checked with ``PRAGMA quick_check`` when opened; a
 file that cannot be written (read-only file or folder) is opened read-only, so its labels can
-still be restored, and adding to it raises :class:`~pbrl_gym.StoreError`.
+still be restored, and adding to it raises :class:`~pbrl_gym.StoreError` (a schema-1 store of
+an earlier pbrl-gym must be opened writable once, to be upgraded).
 
 Example:
     >>> import tempfile, os

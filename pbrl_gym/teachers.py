@@ -28,7 +28,8 @@ class Teacher(Protocol):
     """Anything that labels a batch of query pairs.
 
     ``label(batch)`` returns an ``(n,)`` float array with values in {0.0, 0.5, 1.0} or NaN.
-    An optional ``name`` attribute is recorded with every stored label.
+    An optional ``name`` attribute is recorded with every stored label, or, per pair, an
+    optional ``pair_names`` list for the last batch (the web teacher's ``web:<annotator>``).
     """
 
     def label(self, batch: PairBatch) -> np.ndarray: ...

@@ -6,7 +6,8 @@ answer is committed (``synchronous=FULL``) before :meth:`LabelQueue.submit` retu
 is only told "saved" about an answer that survives a killed process. Pairs stay queued until
 answered; a restarted server or training run finds them again.
 
-Tables: ``pairs`` (one row per pair: round, status, overlap, the pair's arrays), ``answers``
+Tables: ``pairs`` (one row per pair: round, status, overlap, the pair's arrays, whether
+training took its answer and under which pair id), ``answers``
 (pair, annotator, choice, label, time; one per annotator and pair), ``assignments`` (which pair
 an annotator's page shows; a lease that expires) and ``nonces`` (every mutating request's id,
 so a replayed request is refused).

@@ -47,7 +47,9 @@ def configure_headless_gl() -> dict[str, str]:
     Values the user already set are never overwritten, and nothing is changed when a display
     (``DISPLAY`` or ``WAYLAND_DISPLAY``) is present, so ``render_mode="human"`` keeps working on
     desktops, nor on macOS and Windows (which have no EGL). With EGL,
-    ``render_mode="rgb_array"`` works on a CPU-only machine (Mesa llvmpipe).
+    ``render_mode="rgb_array"`` works on a CPU-only machine (Mesa llvmpipe). pygame's video
+    driver (``SDL_VIDEODRIVER``) is set to ``dummy`` in the same case, for classic control's
+    frames.
 
     Returns:
         The values of ``MUJOCO_GL`` and ``PYOPENGL_PLATFORM`` after the call ("" when unset).
@@ -61,6 +63,9 @@ def configure_headless_gl() -> dict[str, str]:
     if sys.platform.startswith("linux") and headless:  # macOS and Windows have no EGL
         os.environ.setdefault("MUJOCO_GL", "egl")
         os.environ.setdefault("PYOPENGL_PLATFORM", os.environ["MUJOCO_GL"])
+        # pygame (classic control's rgb_array frames) then needs no display and prints no
+        # "XDG_RUNTIME_DIR is invalid" error
+        os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
     return {key: os.environ.get(key, "") for key in ("MUJOCO_GL", "PYOPENGL_PLATFORM")}
 
 

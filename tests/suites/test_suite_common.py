@@ -1,5 +1,6 @@
 from __future__ import annotations
 
+import os
 import sys
 
 import gymnasium as gym
@@ -122,7 +123,14 @@ def test_headless_gl_never_overrides_the_user(monkeypatch):
     monkeypatch.setattr(sys, "platform", "darwin")
     assert configure_headless_gl() == {"MUJOCO_GL": "", "PYOPENGL_PLATFORM": ""}
     monkeypatch.setattr(sys, "platform", "linux")
+    monkeypatch.setenv("SDL_VIDEODRIVER", "x11")
     assert configure_headless_gl() == {"MUJOCO_GL": "egl", "PYOPENGL_PLATFORM": "egl"}
+    assert os.environ["SDL_VIDEODRIVER"] == "x11"  # the user's
+    monkeypatch.delenv("SDL_VIDEODRIVER")
+    monkeypatch.delenv("MUJOCO_GL")
+    monkeypatch.delenv("PYOPENGL_PLATFORM")
+    configure_headless_gl()
+    assert os.environ["SDL_VIDEODRIVER"] == "dummy"
 
 
 def test_gymnasium_ids_are_passed_through_unchanged():

@@ -34,7 +34,10 @@ import numpy as np
 
 from pbrl_gym.errors import FeedbackError
 
-__all__ = ["LABELS", "PairBatch", "check_labels", "new_pair_ids", "step_features"]
+__all__ = [
+    "LABELS", "PairBatch", "check_labels", "check_shapes", "check_teachers", "new_pair_ids",
+    "step_features",
+]  # fmt: skip
 
 LABELS = (0.0, 0.5, 1.0)
 """The label values: first segment preferred, indifferent, second preferred (NaN: skipped)."""
@@ -212,3 +215,34 @@ def check_labels(labels: Any, n: int, who: str) -> np.ndarray:
             "preferred), 1.0 (second), 0.5 (indifferent) or NaN (skip)"
         )
     return out
+
+
+def check_shapes(batch: PairBatch, t: int, obs_dim: int, act_dim: int, who: str) -> None:
+    """Raise :class:`FeedbackError` unless ``batch``'s segments have ``t`` steps and the feature
+    sizes ``obs_dim``/``act_dim`` (e.g. imported labels made for another env)."""
+    n = len(batch)
+    expected = {"obs0": (n, t, obs_dim), "obs1": (n, t, obs_dim), "act0": (n, t, act_dim),
+                "act1": (n, t, act_dim), "absorbing0": (n, t), "absorbing1": (n, t)}  # fmt: skip
+    for name, shape in expected.items():
+        got = tuple(np.shape(getattr(batch, name)))
+        if got != shape:
+            raise FeedbackError(
+                f"{who}.give_feedback: expected {name} of shape {shape} (segments of {t} steps, "
+                f"{obs_dim} observation and {act_dim} action features); got {got}. The pairs "
+                "were made for another env or segment length."
+            )
+
+
+def check_teachers(teacher: Any, n: int, who: str) -> str | tuple[str, ...]:
+    """``teacher`` as one name or a tuple of ``n`` names (one per pair), or a FeedbackError."""
+    if isinstance(teacher, str):
+        return teacher
+    if (
+        not (isinstance(teacher, Sequence) and all(isinstance(t, str) for t in teacher))
+        or len(teacher) != n
+    ):
+        raise FeedbackError(
+            f"{who}.give_feedback: expected teacher to be one name (str) or {n} names, one per "
+            f"pair; got {teacher!r:.80}"
+        )
+    return tuple(teacher)

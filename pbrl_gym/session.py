@@ -21,7 +21,7 @@ from gymnasium import spaces
 from pbrl_gym.arguments import check_arguments
 from pbrl_gym.config import PreferenceConfig
 from pbrl_gym.errors import ConfigError, FeedbackError, QueryError, SpaceError, StoreError
-from pbrl_gym.pairs import PairBatch, check_labels, step_features
+from pbrl_gym.pairs import PairBatch, check_labels, check_shapes, check_teachers, step_features
 from pbrl_gym.reward_model import RewardModel
 from pbrl_gym.sampling import (
     RECENT_FIRST,
@@ -307,7 +307,8 @@ class PreferenceSession:
                 f"{self.who}.give_feedback: this batch was drawn by {why}; label batches "
                 "returned by this wrapper's query()"
             )
-        self._check_shapes(batch)
+        enc = self.encoder
+        check_shapes(batch, self.segment_length, enc.obs_dim, enc.act_dim, self.who)
         lab = check_labels(labels, len(batch), self.who)
         done = [i for i in batch.ids.tolist() if i in self._asked]
         if done:
@@ -315,15 +316,7 @@ class PreferenceSession:
                 f"{self.who}.give_feedback: {len(done)} of these pairs were already given feedback "
                 "(labelled, or skipped with NaN); each pair takes feedback once. Query new pairs."
             )
-        names = teacher
-        if not isinstance(teacher, str):
-            ok = isinstance(teacher, Sequence) and all(isinstance(t, str) for t in teacher)
-            if not ok or len(teacher) != len(batch):
-                raise FeedbackError(
-                    f"{self.who}.give_feedback: expected teacher to be one name (str) or "
-                    f"{len(batch)} names, one per pair; got {teacher!r:.80}"
-                )
-            names = tuple(teacher)
+        names = check_teachers(teacher, len(batch), self.who)
         keep = ~np.isnan(lab)
         if not keep.any():
             self._asked.update(batch.ids.tolist())
@@ -337,22 +330,6 @@ class PreferenceSession:
         self._asked.update(batch.ids.tolist())
         self._pairs.append(sub)
         return int(keep.sum())
-
-    def _check_shapes(self, batch: PairBatch) -> None:
-        """Refuse a batch whose segments do not have this session's length and feature sizes
-        (e.g. imported labels made for another env), before it reaches the store."""
-        enc, t, n = self.encoder, self.segment_length, len(batch)
-        expected = {"obs0": (n, t, enc.obs_dim), "obs1": (n, t, enc.obs_dim),
-                    "act0": (n, t, enc.act_dim), "act1": (n, t, enc.act_dim),
-                    "absorbing0": (n, t), "absorbing1": (n, t)}  # fmt: skip
-        for name, shape in expected.items():
-            got = tuple(np.shape(getattr(batch, name)))
-            if got != shape:
-                raise FeedbackError(
-                    f"{self.who}.give_feedback: expected {name} of shape {shape} (segments of "
-                    f"{t} steps, {enc.obs_dim} observation and {enc.act_dim} action features); "
-                    f"got {got}. The pairs were made for another env or segment length."
-                )
 
     def pairs(self) -> PairBatch:
         """All stored pairs (restored ones first)."""

@@ -600,3 +600,21 @@ def test_teacher_names_must_be_one_name_or_one_per_pair(teacher):
         env.give_feedback(batch, [0, 1, 0, 1], teacher=teacher)
     assert env.give_feedback(batch, [0, 1, 0, 1], teacher=["a", "b", "a", "b"]) == 4
     assert env.preference_data().teachers == ("a", "b", "a", "b")
+
+
+def test_pairs_of_another_shape_are_refused_before_the_store(tmp_path):
+    import dataclasses
+
+    env = small(gym.make("Pendulum-v1"), store=tmp_path / "s.sqlite")
+    run(env, 40)
+    batch = env.query(2)
+    narrow = dataclasses.replace(batch, obs0=batch.obs0[..., :2], obs1=batch.obs1[..., :2])
+    with pytest.raises(
+        FeedbackError, match=r"expected obs0 of shape \(2, 5, 3\) .*got \(2, 5, 2\)"
+    ):
+        env.give_feedback(narrow, [0, 1])
+    assert env.give_feedback(batch, [0, 1]) == 2  # the pairs were not marked as labelled
+    env.close()
+    again = small(gym.make("Pendulum-v1"), store=tmp_path / "s.sqlite")  # the store still opens
+    assert again.num_feedback == 2
+    again.close()

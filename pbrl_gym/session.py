@@ -474,7 +474,13 @@ class PreferenceSession:
                 f"segment_length={self.config.segment_length}. Load it into an env with the "
                 "same spaces and segment length."
             )
-        pairs = PairBatch(**state["pairs"])  # before anything changes
+        try:
+            pairs = PairBatch(**state["pairs"])  # before anything changes
+        except (TypeError, ValueError) as exc:
+            raise StoreError(
+                f"{self.who}.load_state_dict: the state's pairs are damaged ({exc}); expected "
+                "a state written by state_dict() or save()."
+            ) from None
         self.reward_model.load_state_dict(state["reward_model"])
         self._pairs = [pairs] if len(pairs) else []
         self._asked = set(state["asked"])

@@ -12,7 +12,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv, VectorWrapper
 from pbrl_gym._api import PreferenceAPI
 from pbrl_gym.arguments import check_segment_fits
 from pbrl_gym.config import PreferenceConfig
-from pbrl_gym.errors import ConfigError, PbRLError
+from pbrl_gym.errors import ConfigError, PbRLError, SpaceError
 from pbrl_gym.session import PreferenceSession
 from pbrl_gym.teachers import Teacher
 
@@ -98,6 +98,11 @@ class PreferenceVectorEnv(VectorWrapper, PreferenceAPI):
             )
         enc = self.session.encoder
         act_feat = enc.encode_act(actions)
+        if act_feat.shape[0] != self.num_envs:
+            raise SpaceError(
+                f"PreferenceVectorEnv.step: expected one action per sub-env ({self.num_envs}); "
+                f"got {act_feat.shape[0]}"
+            )
         obs, true_rewards, terminated, truncated, info = self.env.step(actions)
         true_r = np.asarray(true_rewards, dtype=np.float32)
         live = ~self._resetting

@@ -618,3 +618,11 @@ def test_pairs_of_another_shape_are_refused_before_the_store(tmp_path):
     again = small(gym.make("Pendulum-v1"), store=tmp_path / "s.sqlite")  # the store still opens
     assert again.num_feedback == 2
     again.close()
+
+
+def test_a_state_with_damaged_pairs_is_refused():
+    env = small(gym.make("Pendulum-v1"))
+    state = env.state_dict()
+    state["pairs"] = {k: v for k, v in state["pairs"].items() if k != "labels"}
+    with pytest.raises(StoreError, match="the state's pairs are damaged"):
+        env.load_state_dict(state)

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 from gymnasium.vector import AutoresetMode
 
-from pbrl_gym import ConfigError, PreferenceEnv, PreferenceVectorEnv, ScriptedTeacher
+from pbrl_gym import ConfigError, PreferenceEnv, PreferenceVectorEnv, ScriptedTeacher, SpaceError
 
 
 def trained_state(seed=0):
@@ -158,3 +158,10 @@ def test_vector_large_finite_values_are_not_taken_for_non_finite_ones():
     for _ in range(5):
         _, _, _, _, info = venv.step(venv.action_space.sample())
     assert "non_finite" not in info and venv.session.segments.total_steps == 10
+
+
+def test_one_action_per_sub_env_is_required():
+    venv = PreferenceVectorEnv(gym.make_vec("Pendulum-v1", num_envs=2), segment_length=5)
+    venv.reset(seed=0)
+    with pytest.raises(SpaceError, match=r"expected one action per sub-env \(2\); got 3"):
+        venv.step(np.zeros((3, 1), np.float32))

@@ -133,6 +133,9 @@ class PreferenceAPI:
                 ensemble.
         """
         self.session.load_state_dict(state)
+        after_load = getattr(self.session.teacher, "after_load", None)
+        if callable(after_load):  # e.g. the web teacher: no states to replay of older steps
+            after_load()
 
     def save(self, path: str | os.PathLike[str]) -> None:
         """Write :meth:`state_dict` (the trained reward model, the labelled pairs, the recorded

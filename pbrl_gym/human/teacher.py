@@ -212,8 +212,16 @@ class WebTeacher:
         self.recorder = StepRecorder(adapter, cap)
         self._session = session
         env.step_hook = self.recorder.record
-        # A resumed session: steps recorded before now have no states to render, so queries
-        # draw only later segments; answers taken after its checkpoint go back to the queue.
+        self.after_load()
+
+    def after_load(self) -> None:
+        """Align with the session's state (called on attach, and by the env after it loads a
+        state): its steps recorded so far have no states to render, so queries draw only
+        later segments; answers the queue gave training that the session does not hold
+        (taken after the checkpoint it came from) go back to the queue."""
+        session = self._session
+        if session is None:
+            return
         session.segments.floor = session.segments.total_steps
         held = session.pairs().ids if session.num_feedback else np.zeros(0, np.int64)
         back = self.queue.reconcile(set(held.tolist()))

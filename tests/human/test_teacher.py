@@ -179,3 +179,19 @@ def test_labels_of_one_round_keep_each_annotators_name(tmp_path):
     assert sorted(data.teachers) == ["web:ana", "web:ana", "web:bo"]
     assert names == {"web:ana": 0.0, "web:bo": 1.0}
     teacher.close()
+
+
+def test_loading_a_state_into_an_env_with_a_web_teacher_aligns_the_queue(tmp_path):
+    teacher = WebTeacher(tmp_path, WebTeacherConfig(timeout_s=0))
+    env = _env(teacher)
+    _steps(env, 20)
+    assert env.request_feedback() is None
+    checkpoint = env.state_dict()
+    assert teacher.wait_rendered(60)
+    _label_all(teacher, "ana", "right", 3, threading.Event())
+    env.request_feedback()  # takes the 3 answers
+    assert env.num_feedback == 3
+    env.load_state_dict(checkpoint)  # back to before they were taken, teacher attached
+    assert env.num_feedback == 0 and len(teacher.queue.answered()) == 3
+    assert env.session.segments.num_valid_starts() == 0  # nothing it cannot replay
+    teacher.close()

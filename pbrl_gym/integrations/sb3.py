@@ -116,6 +116,7 @@ class RelabelCallback(BaseCallback):
         self._fresh = False
         self._last: dict[str, float] = {}
         self.num_relabels = 0
+        self._distinct: list[PreferenceEnv] = []
 
     def _init_callback(self) -> None:
         from stable_baselines3.common.vec_env import SubprocVecEnv
@@ -150,7 +151,8 @@ class RelabelCallback(BaseCallback):
             unique = {id(e) for e in found}
             self.pref_env = found[0] if len(unique) == 1 else found
         envs = self.pref_env if isinstance(self.pref_env, Sequence) else [self.pref_env]
-        for env in {id(e): e for e in envs}.values():
+        self._distinct = list({id(e): e for e in envs}.values())
+        for env in self._distinct:
             env.on_reward_update(self._on_update)
 
     def _on_update(self, info: dict[str, float]) -> None:
@@ -166,10 +168,7 @@ class RelabelCallback(BaseCallback):
         self.num_relabels += 1
         self.logger.record("pbrl/relabelled", n)
         self.logger.record("pbrl/reward_accuracy", self._last.get("accuracy", float("nan")))
-        envs = self.pref_env if isinstance(self.pref_env, Sequence) else [self.pref_env]
-        self.logger.record(
-            "pbrl/labels", sum(e.num_feedback for e in {id(e): e for e in envs}.values())
-        )
+        self.logger.record("pbrl/labels", sum(e.num_feedback for e in self._distinct))
 
     def _on_step(self) -> bool:
         if self._pending and not self._fresh:

@@ -57,6 +57,7 @@ from agents.spec import (
     saved_spec,
     schedule_for,
 )
+from pbrl_gym._files import replaced
 from pbrl_gym.errors import ConfigError, FeedbackError, PbRLError
 
 __all__ = ["TrainSpec", "ALGOS", "saved_spec", "schedule_for", "train"]
@@ -137,9 +138,8 @@ def _save_checkpoint(agent: Any, out: str, log: _RunLogger) -> None:
     agent.save(os.path.join(out, "checkpoint.pt"))
     log.file.flush()
     mark = os.path.join(out, CHECKPOINT_MARK)
-    with open(mark + ".tmp", "w", encoding="utf-8") as f:  # replaced whole, as checkpoint.pt is
+    with replaced(mark) as tmp, open(tmp, "w", encoding="utf-8") as f:  # as checkpoint.pt is
         json.dump({"num_steps": int(agent.num_steps), "metrics_bytes": log.file.tell()}, f)
-    os.replace(mark + ".tmp", mark)
 
 
 def _save_snapshot(agent: Any, out: str) -> None:

@@ -36,6 +36,7 @@ from typing import Any
 
 import numpy as np
 
+from pbrl_gym._files import replaced
 from pbrl_gym.errors import ConfigError, FeedbackError
 from pbrl_gym.pairs import PairBatch, new_pair_ids
 
@@ -115,8 +116,7 @@ def export_labels(queue: Any, path: str | os.PathLike[str]) -> int:
             f"{'a folder' if target.is_dir() else 'the queue database itself'}."
         )
     rows = queue.answers()
-    tmp = target.with_name(target.name + ".tmp")
-    with open(tmp, "w", encoding="utf-8") as f:
+    with replaced(target) as tmp, open(tmp, "w", encoding="utf-8") as f:
         for r in rows:
             p = decode_payload(queue.payload(r["key"]))
             line = {
@@ -132,7 +132,6 @@ def export_labels(queue: Any, path: str | os.PathLike[str]) -> int:
             }
             line |= {k: p[k][0].tolist() for k in _EXPORTED}
             f.write(json.dumps(line) + "\n")
-    os.replace(tmp, target)
     return len(rows)
 
 

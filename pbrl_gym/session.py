@@ -48,6 +48,11 @@ MAX_PAIRS_PER_QUERY = 10_000
 """Largest ``n`` of one :meth:`PreferenceSession.query` call."""
 
 
+def _is_count(x: Any) -> bool:
+    """Whether ``x`` is an int (NumPy's too, not a bool) of at least 1."""
+    return isinstance(x, int | np.integer) and not isinstance(x, bool) and x >= 1
+
+
 class PreferenceSession:
     """Segments, reward model, labels, store and schedule of one preference-based env.
 
@@ -202,7 +207,7 @@ class PreferenceSession:
         """Draw ``n`` pairs of segments, chosen by ``sampler`` (default: the configured one);
         with ``window``, both segments of every candidate start in the last ``window`` steps
         (QPA's policy-aligned queries; every start is eligible while none is complete)."""
-        if isinstance(n, bool) or not isinstance(n, int | np.integer) or n < 1:
+        if not _is_count(n):
             raise QueryError(f"{self.who}.query(n): expected an int n >= 1; got {n!r}")
         n = int(n)
         if n > MAX_PAIRS_PER_QUERY:
@@ -211,9 +216,7 @@ class PreferenceSession:
                 "holds two segments in memory); ask in several calls"
             )
         name = check_sampler(self.sampler if sampler is None else sampler)
-        if window is not None and (
-            isinstance(window, bool) or not isinstance(window, int | np.integer) or window < 1
-        ):
+        if window is not None and not _is_count(window):
             raise QueryError(
                 f"{self.who}.query(window): expected None or an int number of steps >= 1; got "
                 f"{window!r}"
@@ -398,7 +401,7 @@ class PreferenceSession:
                 f"{self.who}.request_feedback needs a teacher; pass teacher=... at construction "
                 "or label query() batches yourself with give_feedback()"
             )
-        if n is not None and (isinstance(n, bool) or not isinstance(n, int | np.integer) or n < 1):
+        if n is not None and not _is_count(n):
             raise QueryError(
                 f"{self.who}.request_feedback(n): expected None or an int n >= 1; got {n!r}"
             )

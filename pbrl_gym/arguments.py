@@ -23,7 +23,7 @@ from pbrl_gym.config import PreferenceConfig
 from pbrl_gym.errors import ConfigError
 from pbrl_gym.teachers import Teacher
 
-__all__ = ["check_arguments", "check_segment_fits"]
+__all__ = ["check_arguments", "check_segment_fits", "is_count"]
 
 
 def check_arguments(who: str, config: Any, teacher: Any, store: Any, seed: Any) -> None:
@@ -70,3 +70,8 @@ def check_segment_fits(who: str, segment_length: int, env: Any) -> None:
             f"{limit} steps ({name}), so no segment would ever be complete; use "
             f"segment_length <= {limit}"
         )
+
+
+def is_count(x: Any) -> bool:
+    """Whether ``x`` is an int (NumPy's too, not a bool) of at least 1."""
+    return isinstance(x, int | np.integer) and not isinstance(x, bool) and x >= 1

@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 from gymnasium import spaces
 
-from pbrl_gym.arguments import check_arguments
+from pbrl_gym.arguments import check_arguments, is_count
 from pbrl_gym.config import PreferenceConfig
 from pbrl_gym.errors import ConfigError, FeedbackError, QueryError, SpaceError, StoreError
 from pbrl_gym.pairs import PairBatch, check_labels, check_shapes, check_teachers, step_features
@@ -46,11 +46,6 @@ DEFAULT_RECENT_STEPS = 5000
 _EPISODES_BEFORE_FIT_WARNING = 5
 MAX_PAIRS_PER_QUERY = 10_000
 """Largest ``n`` of one :meth:`PreferenceSession.query` call."""
-
-
-def _is_count(x: Any) -> bool:
-    """Whether ``x`` is an int (NumPy's too, not a bool) of at least 1."""
-    return isinstance(x, int | np.integer) and not isinstance(x, bool) and x >= 1
 
 
 class PreferenceSession:
@@ -207,7 +202,7 @@ class PreferenceSession:
         """Draw ``n`` pairs of segments, chosen by ``sampler`` (default: the configured one);
         with ``window``, both segments of every candidate start in the last ``window`` steps
         (QPA's policy-aligned queries; every start is eligible while none is complete)."""
-        if not _is_count(n):
+        if not is_count(n):
             raise QueryError(f"{self.who}.query(n): expected an int n >= 1; got {n!r}")
         n = int(n)
         if n > MAX_PAIRS_PER_QUERY:
@@ -216,7 +211,7 @@ class PreferenceSession:
                 "holds two segments in memory); ask in several calls"
             )
         name = check_sampler(self.sampler if sampler is None else sampler)
-        if window is not None and not _is_count(window):
+        if window is not None and not is_count(window):
             raise QueryError(
                 f"{self.who}.query(window): expected None or an int number of steps >= 1; got "
                 f"{window!r}"
@@ -401,7 +396,7 @@ class PreferenceSession:
                 f"{self.who}.request_feedback needs a teacher; pass teacher=... at construction "
                 "or label query() batches yourself with give_feedback()"
             )
-        if n is not None and not _is_count(n):
+        if n is not None and not is_count(n):
             raise QueryError(
                 f"{self.who}.request_feedback(n): expected None or an int n >= 1; got {n!r}"
             )

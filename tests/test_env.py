@@ -29,6 +29,7 @@ def small(env, **kw):
 
 def run(env, steps, seed=0):
     obs, _ = env.reset(seed=seed)
+    env.action_space.seed(seed)  # the same segments on every run
     out = []
     for i in range(steps):
         obs, r, term, trunc, info = env.step(env.action_space.sample())

@@ -68,6 +68,7 @@ def test_recent_sampler_pairs_the_last_feedback_interval_with_the_whole_store():
     env = PreferenceEnv(
         gym.make("Pendulum-v1"), segment_length=5, reward_updates=5, ensemble_size=5, seed=0
     )
+    env.action_space.seed(0)  # the same segments on every run
     for episode in range(2):  # two Pendulum episodes of 200 steps
         env.reset(seed=episode)
         for _ in range(200):

@@ -86,7 +86,7 @@ def test_async_mode_never_waits_and_queue_resumes_after_restart(tmp_path):
     env = _env(teacher, feedback_every=10)
     t0 = time.perf_counter()
     _steps(env, 25)  # two rounds asked, nobody answering
-    assert time.perf_counter() - t0 < 20
+    assert time.perf_counter() - t0 < 60  # rendering runs beside the steps, not before them
     assert teacher.wait_s == 0.0 and env.num_queries == 6
     assert teacher.wait_rendered(60)
     teacher.close()

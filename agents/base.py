@@ -31,7 +31,6 @@ Example:
 
 from __future__ import annotations
 
-import os
 from collections.abc import Callable
 from typing import Any
 
@@ -40,16 +39,14 @@ import numpy as np
 import torch
 
 from agents.agent_config import AgentConfig
-from agents.common.checkpoint import FORMAT, rebuild, save_atomic
-from agents.common.entropy import StateEntropyReward
-from agents.common.episodes import EpisodeStats
-from agents.common.feedback import FeedbackSchedule, run_feedback
+from agents.common.checkpoint import rebuild
+from agents.common.feedback import run_feedback
+from agents.common.loop_state import LoopState
 from agents.common.replay import ReplayBuffer
 from agents.conservative import ConservativeCritic
 from agents.sac import SAC
 from agents.td3 import TD3
-from pbrl_gym._api import find_preference_env
-from pbrl_gym.errors import ConfigError, SpaceError
+from pbrl_gym.errors import SpaceError
 
 __all__ = ["AgentConfig", "OffPolicyAgent", "Logger"]
 
@@ -57,7 +54,7 @@ __all__ = ["AgentConfig", "OffPolicyAgent", "Logger"]
 Logger = Callable[[str, int, dict[str, float]], None]
 
 
-class OffPolicyAgent:
+class OffPolicyAgent(LoopState):
     """Off-policy agent (TD3 or SAC backbone, optional STAR regularisation) with PEBBLE's loop.
 
     Args:
@@ -82,9 +79,7 @@ class OffPolicyAgent:
         device: str | torch.device = "cpu",
         env_spec: dict[str, Any] | None = None,
     ) -> None:
-        self.cfg = config or self.default_config()
-        self.seed, self.device, self.env_spec = int(seed), torch.device(device), env_spec
-        self.env = env
+        self._setup(env, config, seed, device, env_spec)
         if not isinstance(env.observation_space, gym.spaces.Box):
             raise SpaceError(
                 f"{type(self).__name__}: expected a Box observation space, got "
@@ -96,13 +91,7 @@ class OffPolicyAgent:
                 f"{type(self).__name__}: expected a Box action space, got {env.action_space}; "
                 "Discrete-action agents are in agents.graph_q / agents.dqn."
             )
-        self.pref_env = find_preference_env(env)
-        if self.cfg.learned_reward and self.pref_env is None:
-            raise ConfigError(
-                f"{type(self).__name__} learns from preferences: expected a "
-                "pbrl_gym.PreferenceEnv (with a teacher), got "
-                f"{type(env).__name__}. Wrap the env or use learned_reward=False."
-            )
+        self._find_preference_env()
         self.obs_dim = int(np.prod(env.observation_space.shape))
         self.act_dim = int(np.prod(env.action_space.shape))
         low, high = (
@@ -121,23 +110,8 @@ class OffPolicyAgent:
             else None
         )
         self.replay = ReplayBuffer(self.obs_dim, self.act_dim, self.cfg.buffer_size)
-        self.entropy = StateEntropyReward(self.cfg.knn_k)
-        self.rng = np.random.default_rng(seed)
-        self.reward_scale = 1.0
-        self.num_steps = 0
-        self.num_episodes = 0
         self.longest_episode = 0
-        self.schedule = FeedbackSchedule(self.cfg.learn_start, self.cfg.feedback_every)
-        self._obs: np.ndarray | None = None
-        self._reset_seed: int | None = self.seed
-        self.stats = EpisodeStats()
-        if self.cfg.learned_reward:
-            self.pref_env.on_reward_update(lambda info: self.relabel())
-
-    @property
-    def reward_learning_started(self) -> bool:
-        """True once the first feedback round was due (the end of pre-training)."""
-        return self.schedule.started
+        self._start_loop()
 
     @classmethod
     def default_config(cls) -> AgentConfig:
@@ -335,27 +309,12 @@ class OffPolicyAgent:
         """Agent checkpoint: config, networks, replay, counters, RNG and the env's preference
         state (reward model, labelled pairs, counters)."""
         return {
-            "algo": type(self).algo,  # type: ignore[attr-defined]
-            "format": FORMAT,
-            "config": self.cfg.to_dict(),
-            "seed": self.seed,
-            "env_spec": self.env_spec,
+            **self._loop_state(),
             "backbone": self.backbone.state_dict(),
             "conservative": None if self.conservative is None else self.conservative.state_dict(),
             "replay": self.replay.state_dict(),
-            "entropy_rms": self.entropy.rms.state_dict(),
-            "rng": self.rng.bit_generator.state,
-            "num_steps": self.num_steps,
-            "num_episodes": self.num_episodes,
             "longest_episode": self.longest_episode,
-            "reward_scale": self.reward_scale,
-            "reward_learning_started": self.reward_learning_started,
-            "preference": None if self.pref_env is None else self.pref_env.state_dict(),
         }
-
-    def save(self, path: str | os.PathLike[str]) -> None:
-        """Write the checkpoint to ``path`` (``torch.save``); reload with ``agents.load``."""
-        save_atomic(self.state_dict(), path)
 
     def load_state_dict(self, d: dict[str, Any]) -> None:
         """Restore :meth:`state_dict` into an agent built with the same config and env."""
@@ -363,20 +322,10 @@ class OffPolicyAgent:
         if self.conservative is not None and d["conservative"] is not None:
             self.conservative.load_state_dict(d["conservative"])
         self.replay.load_state_dict(d["replay"])
-        self.entropy.rms.load_state_dict(d["entropy_rms"])
-        self.rng.bit_generator.state = d["rng"]
-        self.num_steps, self.num_episodes = int(d["num_steps"]), int(d["num_episodes"])
         self.longest_episode = int(d["longest_episode"])
-        self.reward_scale = float(d["reward_scale"])
+        self._load_loop_state(d)
         if self.conservative is not None:
             self.conservative.reward_scale = self.reward_scale
-        self.schedule.started = bool(d["reward_learning_started"])
-        if self.pref_env is not None and d["preference"] is not None:
-            self.pref_env.load_state_dict(d["preference"])
-        # An env cannot be checkpointed mid-episode: a resumed run starts a new episode, seeded
-        # from the episode count so that resuming is reproducible.
-        self._obs = None
-        self._reset_seed = self.seed + 1 + self.num_episodes
 
     @classmethod
     def from_checkpoint(

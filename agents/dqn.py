@@ -20,7 +20,6 @@ The registered agents are in :mod:`agents.discrete_agents`.
 
 from __future__ import annotations
 
-import os
 import time
 from typing import Any
 
@@ -28,10 +27,9 @@ import gymnasium as gym
 import numpy as np
 import torch
 
-from agents.common.checkpoint import FORMAT, rebuild, save_atomic
-from agents.common.entropy import StateEntropyReward
-from agents.common.episodes import EpisodeStats
-from agents.common.feedback import FeedbackSchedule, run_feedback
+from agents.common.checkpoint import rebuild
+from agents.common.feedback import run_feedback
+from agents.common.loop_state import LoopState
 from agents.common.networks import QNets
 from agents.common.targets import polyak_update
 from agents.discrete_config import DiscreteAgentConfig, DQNConfig
@@ -42,8 +40,7 @@ from agents.discrete_losses import (
     td_loss,
 )
 from agents.graph_q import GraphQConfig, TransitionGraph
-from pbrl_gym._api import find_preference_env
-from pbrl_gym.errors import ConfigError, SpaceError
+from pbrl_gym.errors import SpaceError
 from pbrl_gym.spaces import FeatureEncoder
 
 __all__ = [
@@ -88,7 +85,7 @@ class GreedyCritic:
         return q.gather(1, act.long().reshape(-1, 1).to(q.device)).squeeze(1)
 
 
-class DiscreteAgent:
+class DiscreteAgent(LoopState):
     """DQN-based agent with PEBBLE's preference loop over a graph replay memory.
 
     Args:
@@ -122,9 +119,7 @@ class DiscreteAgent:
         device: str | torch.device = "cpu",
         env_spec: dict[str, Any] | None = None,
     ) -> None:
-        self.cfg = config or self.default_config()
-        self.seed, self.device, self.env_spec = int(seed), torch.device(device), env_spec
-        self.env = env
+        self._setup(env, config, seed, device, env_spec)
         name = type(self).__name__
         if not isinstance(env.action_space, gym.spaces.Discrete):
             raise SpaceError(
@@ -137,12 +132,7 @@ class DiscreteAgent:
                 f"{name}: expected a Box or Discrete observation space, got {obs_space}; "
                 "flatten Dict observations with gymnasium.wrappers.FlattenObservation."
             )
-        self.pref_env = find_preference_env(env)
-        if self.cfg.learned_reward and self.pref_env is None:
-            raise ConfigError(
-                f"{name} learns from preferences: expected a pbrl_gym.PreferenceEnv (with a "
-                f"teacher), got {type(env).__name__}. Wrap the env or use learned_reward=False."
-            )
+        self._find_preference_env()
         self.num_actions = int(env.action_space.n)
         self._act_start = int(env.action_space.start)
         self.encoder = FeatureEncoder(obs_space, gym.spaces.Discrete(self.num_actions))
@@ -165,26 +155,9 @@ class DiscreteAgent:
             self.cfg.temperature,
             double_q=self.cfg.dqn.double_q,
         )
-        self.entropy = StateEntropyReward(self.cfg.knn_k)
-        self.rng = np.random.default_rng(self.seed)
-        self.num_steps = 0
-        self.num_episodes = 0
         self.num_updates = 0
-        self.schedule = FeedbackSchedule(self.cfg.learn_start, self.cfg.feedback_every)
         self.timing = {"graph_s": 0.0, "relabel_s": 0.0, "learn_s": 0.0}
-        self.reward_scale = 1.0
-        """Factor between the reward model's output and the stored rewards
-        (``cfg.normalize_reward``)."""
-        self._obs: Any = None
-        self._reset_seed: int | None = self.seed
-        self.stats = EpisodeStats()
-        if self.pref_env is not None and self.cfg.learned_reward:
-            self.pref_env.on_reward_update(lambda info: self.relabel())
-
-    @property
-    def reward_learning_started(self) -> bool:
-        """True once the first feedback round was due (the end of pre-training)."""
-        return self.schedule.started
+        self._start_loop()
 
     @classmethod
     def default_config(cls) -> DiscreteAgentConfig:
@@ -395,28 +368,13 @@ class DiscreteAgent:
         """Checkpoint: config, networks, optimiser, graph memory, counters, RNG and the env's
         preference state (reward model, labelled pairs, counters)."""
         return {
-            "algo": type(self).algo,  # type: ignore[attr-defined]
-            "format": FORMAT,
-            "config": self.cfg.to_dict(),
-            "seed": self.seed,
-            "env_spec": self.env_spec,
+            **self._loop_state(),
             "q": self.nets.q.state_dict(),
             "q_target": self.nets.target.state_dict(),
             "optimizer": self.optimizer.state_dict(),
             "memory": self.memory.state_dict(),
-            "entropy_rms": self.entropy.rms.state_dict(),
-            "rng": self.rng.bit_generator.state,
-            "num_steps": self.num_steps,
-            "num_episodes": self.num_episodes,
             "num_updates": self.num_updates,
-            "reward_learning_started": self.reward_learning_started,
-            "reward_scale": self.reward_scale,
-            "preference": None if self.pref_env is None else self.pref_env.state_dict(),
         }
-
-    def save(self, path: str | os.PathLike[str]) -> None:
-        """Write the checkpoint to ``path`` (``torch.save``); reload with ``agents.load``."""
-        save_atomic(self.state_dict(), path)
 
     def load_state_dict(self, d: dict[str, Any]) -> None:
         """Restore :meth:`state_dict` into an agent built with the same config and env."""
@@ -424,19 +382,9 @@ class DiscreteAgent:
         self.nets.target.load_state_dict(d["q_target"])
         self.optimizer.load_state_dict(d["optimizer"])
         self.memory.load_state_dict(d["memory"])
-        self.entropy.rms.load_state_dict(d["entropy_rms"])
-        self.rng.bit_generator.state = d["rng"]
-        self.num_steps, self.num_episodes = int(d["num_steps"]), int(d["num_episodes"])
         self.num_updates = int(d["num_updates"])
-        self.schedule.started = bool(d["reward_learning_started"])
-        self.reward_scale = float(d["reward_scale"])
-        if self.pref_env is not None and d["preference"] is not None:
-            self.pref_env.load_state_dict(d["preference"])
-        # A resumed run starts a new episode, seeded from the episode count (reproducible);
-        # multi-step returns must not run from the interrupted episode into it.
-        self.memory.end_episode()
-        self._obs = None
-        self._reset_seed = self.seed + 1 + self.num_episodes
+        self._load_loop_state(d)
+        self.memory.end_episode()  # multi-step returns must not run into the resumed episode
 
     @classmethod
     def from_checkpoint(

@@ -31,7 +31,7 @@ def web_env_kwargs(probe: gym.Env, env_kwargs: dict[str, Any]) -> dict[str, Any]
 
 def web_teacher(spec: Any, env: gym.Env, bar: Any) -> Any:
     """Label ``env``'s queries on the web page (``--teacher web``)."""
-    from agents.base import find_preference_env
+    from pbrl_gym import find_preference_env
     from pbrl_gym.human import WebTeacher, WebTeacherConfig
 
     pref = find_preference_env(env)

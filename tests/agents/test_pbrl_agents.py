@@ -11,10 +11,9 @@ import torch
 
 import agents
 from agents import PEBBLE, STAR, AgentConfig, SACTrue
-from agents.base import find_preference_env
 from agents.sac import SACConfig
 from agents.td3 import TD3Config
-from pbrl_gym import PreferenceEnv, ScriptedTeacher
+from pbrl_gym import PreferenceEnv, ScriptedTeacher, find_preference_env
 from pbrl_gym.errors import ConfigError, SpaceError
 
 

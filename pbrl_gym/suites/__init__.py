@@ -30,7 +30,7 @@ from pbrl_gym.errors import UnknownEnvError
 from pbrl_gym.suites import dmc, gymnasium_ids, metaworld, robosuite, robotics
 from pbrl_gym.suites._common import configure_headless_gl
 
-__all__ = ["KNOWN_PREFIXES", "make"]
+__all__ = ["KNOWN_PREFIXES", "check_env_id", "make"]
 
 configure_headless_gl()
 
@@ -65,11 +65,7 @@ def make(env_id: str, **kwargs: Any) -> gym.Env:
         >>> obs.shape, env.render().shape
         ((17,), (128, 128, 3))
     """
-    if not isinstance(env_id, str):
-        raise UnknownEnvError(
-            f"make({env_id!r}): expected an env id string such as 'metaworld/button-press-v3', "
-            f"received {type(env_id).__name__}."
-        )
+    check_env_id(env_id)
     if env_id.startswith(dmc.PREFIX):
         return dmc.make(env_id, **kwargs)
     if env_id.startswith(metaworld.PREFIX):
@@ -78,8 +74,28 @@ def make(env_id: str, **kwargs: Any) -> gym.Env:
         return robosuite.make(env_id, **kwargs)
     if robotics.is_robotics_id(env_id):
         return robotics.make(env_id, **kwargs)
-    if gymnasium_ids.is_registered(env_id):
-        return gymnasium_ids.make(env_id, **kwargs)
+    return gymnasium_ids.make(env_id, **kwargs)
+
+
+def check_env_id(env_id: Any) -> None:
+    """Raise :class:`UnknownEnvError` unless :func:`make` knows ``env_id`` (by its suite's prefix
+    or Gymnasium's registry); nothing is imported or built.
+
+    Example:
+        >>> check_env_id("dm_control/cheetah-run-v0")
+        >>> check_env_id("HalfCheetah-v9")
+        Traceback (most recent call last):
+        ...
+        pbrl_gym.errors.UnknownEnvError: make('HalfCheetah-v9'): unknown env id. ...
+    """
+    if not isinstance(env_id, str):
+        raise UnknownEnvError(
+            f"make({env_id!r}): expected an env id string such as 'metaworld/button-press-v3', "
+            f"received {type(env_id).__name__}."
+        )
+    known = env_id.startswith((dmc.PREFIX, metaworld.PREFIX, robosuite.PREFIX))
+    if known or robotics.is_robotics_id(env_id) or gymnasium_ids.is_registered(env_id):
+        return
     raise UnknownEnvError(
         f"make({env_id!r}): unknown env id. Expected an id starting with one of "
         f"{', '.join(repr(prefix) for prefix in KNOWN_PREFIXES)}, or an id registered with "

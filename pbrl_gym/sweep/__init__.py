@@ -4,8 +4,9 @@
 * :mod:`pbrl_gym.sweep.plan`: one trial per run, its folder and command, its status;
 * :mod:`pbrl_gym.sweep.runner`: the trials as Ray tasks, resumable (``pbrl-gym sweep``);
 * :mod:`pbrl_gym.sweep.progress`: trials done / running / left and an ETA;
-* :mod:`pbrl_gym.sweep.report` and :mod:`pbrl_gym.sweep.plots`: the tidy table, rliable's
-  scores and the charts (``pbrl-gym report``);
+* :mod:`pbrl_gym.sweep.gather`: the trials of a sweep folder as one tidy table;
+* :mod:`pbrl_gym.sweep.report` and :mod:`pbrl_gym.sweep.plots`: rliable's scores and the
+  charts (``pbrl-gym report``);
 * :mod:`pbrl_gym.sweep.cli`: the two subcommands.
 
 Ray, rliable and matplotlib come with the ``sweep`` extra (``pip install 'pbrl-gym[sweep]'``);

@@ -37,6 +37,11 @@ def add_sweep_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--recorded", default=None, metavar="CSV",
                         help="an earlier report's results.csv: the finished trials it holds "
                              "are not run again (e.g. after moving to a new machine)")  # fmt: skip
+    parser.add_argument(
+        "--dry-run",
+        action="store_true",
+        help="print the planned trials, their status and commands; run nothing",
+    )
 
 
 def add_report_arguments(parser: argparse.ArgumentParser) -> None:
@@ -78,6 +83,8 @@ def run_sweep_command(args: argparse.Namespace) -> int:
         if args.max_parallel is not None and args.max_parallel < 1:
             raise ConfigError(f"--max-parallel {args.max_parallel}: expected at least 1.")
         spec = load_sweep(args.file)
+        if args.dry_run:
+            return _dry_run(spec, args.out)
         result = run_sweep(spec, args.out, max_parallel=args.max_parallel,
                            address=args.address, poll_s=args.poll, recorded=args.recorded,
                            echo=lambda s: print(s, flush=True))  # fmt: skip
@@ -92,6 +99,25 @@ def run_sweep_command(args: argparse.Namespace) -> int:
     for trial, log in result.failed.items():
         print(f"  failed: {trial} ({log})")
     return 1 if result.failed else 0
+
+
+def _dry_run(spec: object, out: str) -> int:
+    """Print every planned trial (status: new, resumable, done, or changed: its folder holds a
+    trial planned otherwise, which a real start refuses); write nothing."""
+    import shlex
+
+    from pbrl_gym.sweep.plan import plan_changed, plan_trials, trial_status
+
+    trials = plan_trials(spec, out)  # type: ignore[arg-type]
+    for t in trials:
+        status = "changed" if plan_changed(t) else trial_status(t)
+        print(f"{t.trial_id}  {status}  pbrl-gym {shlex.join(t.argv())}")
+    counts = {s: 0 for s in ("new", "resumable", "done", "changed")}
+    for t in trials:
+        counts["changed" if plan_changed(t) else trial_status(t)] += 1
+    summary = ", ".join(f"{n} {s}" for s, n in counts.items() if n)
+    print(f"{len(trials)} trials ({summary}); --dry-run: nothing was run or written")
+    return 2 if counts["changed"] else 0
 
 
 def run_report_command(args: argparse.Namespace) -> int:

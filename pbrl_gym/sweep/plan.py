@@ -3,7 +3,9 @@ its command line, and where a folder stands (new, resumable, done).
 
 A trial's folder is ``OUT/<task>/<method>/seed-<seed>``, where ``method`` is the algorithm, or
 ``algo+override`` with an override. Beside the train run's own files it holds ``trial.json``
-(the planned command) and ``train.log`` (the run's output). A sweep started again over the same
+(the planned command), ``train.log`` (the run's output) and ``exit.json`` (the exit status of
+its last run). A trial is done when its run wrote ``eval.json`` and exited with status 0. A
+sweep started again over the same
 ``OUT`` refuses a trial whose ``trial.json`` differs from the plan, so results of changed flags
 are never mixed with older ones.
 
@@ -24,9 +26,21 @@ from dataclasses import dataclass
 from typing import Any, Literal
 
 from pbrl_gym.errors import ConfigError
-from pbrl_gym.sweep.spec import SweepSpec, agent_flags, preference_flags
+from pbrl_gym.sweep.spec import Override, SweepSpec, agent_flags, preference_flags
 
-__all__ = ["Trial", "plan_trials", "trial_status", "check_planned", "steps_done"]
+__all__ = [
+    "EXIT_FILE",
+    "Trial",
+    "check_planned",
+    "last_exit",
+    "plan_changed",
+    "plan_trials",
+    "steps_done",
+    "trial_status",
+]
+
+EXIT_FILE = "exit.json"
+"""``{"rc": exit status, "wall_s": seconds}`` of a trial's last run, in its folder."""
 
 Status = Literal["new", "resumable", "done"]
 
@@ -80,6 +94,16 @@ def _check_agent_config(spec: Any) -> None:
     except ConfigError:
         name, overrides = resolve(spec, gym.spaces.Discrete(2))
     agent_config(registry.get(name), spec, overrides)
+
+
+def _check_env(env_id: str, task: str) -> None:
+    from pbrl_gym.errors import UnknownEnvError
+    from pbrl_gym.suites import check_env_id
+
+    try:
+        check_env_id(env_id)
+    except UnknownEnvError as exc:
+        raise ConfigError(f"sweep file: task {task!r}: {exc}") from None
 
 
 def _time_limit(env_id: str) -> int | None:
@@ -145,17 +169,21 @@ def plan_trials(spec: SweepSpec, out: str | os.PathLike[str]) -> list[Trial]:
     """Every trial of ``spec`` under the sweep folder ``out``, task by task, then by seed, so
     that the first trials started cover all methods of the first task's first seed.
 
-    Preference settings are left out of the trials of true-reward algorithms (``sac-true``).
+    An algorithm runs once per override that applies to it (:meth:`Override.applies_to`), or
+    once as itself when none does. Preference settings are left out of the trials of
+    true-reward algorithms (``sac-true``).
 
     Raises:
         ConfigError: A trial whose flags ``pbrl-gym train`` would refuse (e.g. a margin for an
-            ablation that fixes it), naming the trial.
+            ablation that fixes it) or whose env id no suite knows, naming the trial.
     """
     trials = []
     for task in spec.tasks:
+        _check_env(task.env, task.name)
         for seed in spec.seeds:
             for algo in task.algos:
-                for ov in spec.overrides:
+                own = [ov for ov in spec.overrides if ov.applies_to(algo, spec.baseline)]
+                for ov in own or [Override("")]:
                     method = f"{algo}+{ov.name}" if ov.name else algo
                     flags = {**task.flags, **ov.flags}
                     if not _is_preference_based(algo):
@@ -176,9 +204,25 @@ def plan_trials(spec: SweepSpec, out: str | os.PathLike[str]) -> list[Trial]:
     return trials
 
 
+def last_exit(folder: str) -> int | None:
+    """The exit status of the last run in a trial folder (``exit.json``); None when the folder
+    has none (a run still going, or killed without a word) or it is unreadable."""
+    try:
+        with open(os.path.join(folder, EXIT_FILE), encoding="utf-8") as f:
+            rc = json.load(f)["rc"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+    return rc if isinstance(rc, int) and not isinstance(rc, bool) else None
+
+
 def trial_status(trial: Trial) -> Status:
-    """``done`` (``eval.json`` written), ``resumable`` (a checkpoint to continue) or ``new``."""
-    if os.path.exists(os.path.join(trial.out, "eval.json")):
+    """``done`` (``eval.json`` written by a run that did not exit with an error), ``resumable``
+    (a checkpoint to continue) or ``new``.
+
+    A run that wrote ``eval.json`` and then failed (``exit.json`` with a non-zero status, e.g. a
+    run that received no label) is not done: the next start resumes it, and reports leave it
+    out."""
+    if os.path.exists(os.path.join(trial.out, "eval.json")) and last_exit(trial.out) in (0, None):
         return "done"
     ckpt = ("config.json", "checkpoint.pt")
     if all(os.path.exists(os.path.join(trial.out, n)) for n in ckpt):
@@ -190,6 +234,21 @@ def _planned(trial: Trial) -> dict[str, Any]:
     return {"env": trial.env, "algo": trial.algo, "seed": trial.seed, "flags": dict(trial.flags)}
 
 
+def planned_before(trial: Trial) -> dict[str, Any] | None:
+    """What the trial's folder says it was planned as (``trial.json``); None when it has none."""
+    path = os.path.join(trial.out, "trial.json")
+    if not os.path.exists(path):
+        return None
+    with open(path, encoding="utf-8") as f:
+        return json.load(f)
+
+
+def plan_changed(trial: Trial) -> bool:
+    """Whether the trial's folder holds a trial planned with other settings."""
+    before = planned_before(trial)
+    return before is not None and before != _planned(trial)
+
+
 def check_planned(trial: Trial) -> None:
     """Write ``trial.json`` into a new trial's folder, or check that an existing one matches.
 
@@ -199,8 +258,7 @@ def check_planned(trial: Trial) -> None:
     path = os.path.join(trial.out, "trial.json")
     planned = _planned(trial)
     if os.path.exists(path):
-        with open(path, encoding="utf-8") as f:
-            before = json.load(f)
+        before = planned_before(trial)
         if before != planned:
             raise ConfigError(
                 f"sweep: {trial.out} holds a trial planned as {before}; the sweep file now plans "

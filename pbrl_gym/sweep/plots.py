@@ -96,8 +96,9 @@ def score_chart(scores: list[dict[str, Any]], path: str, group: str = "all") -> 
         est[m] = np.array([mine["iqm"]["estimate"], mine["mean"]["estimate"]])
         ci[m] = np.array(
             [[mine["iqm"]["ci_low"], mine["mean"]["ci_low"]],
-             [mine["iqm"]["ci_high"], mine["mean"]["ci_high"]]]
+             [mine["iqm"]["ci_high"], mine["mean"]["ci_high"]]], float
         )  # fmt: skip
+        ci[m] = np.where(np.isnan(ci[m]), est[m], ci[m])  # no interval (1 run): a point
     fig, _ = plot_utils.plot_interval_estimates(
         est, ci, metric_names=["IQM", "Mean"], algorithms=methods,
         xlabel="normalised score (method / baseline)",

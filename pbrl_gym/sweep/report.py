@@ -29,7 +29,7 @@ from typing import Any
 import numpy as np
 
 from pbrl_gym.errors import ConfigError
-from pbrl_gym.sweep.recorded import COLUMNS, load_recorded
+from pbrl_gym.sweep.gather import gather, suite_of, survey
 
 __all__ = [
     "aggregate",
@@ -59,102 +59,6 @@ def bootstrap(
         return rly.get_interval_estimates(
             scores, func, reps=reps, random_state=np.random.RandomState(seed)
         )
-
-
-def suite_of(env: str) -> str:
-    """``dm_control``, ``metaworld`` or ``other``, from the env id's prefix."""
-    for prefix in ("dm_control", "metaworld"):
-        if env.lower().startswith(prefix):
-            return prefix
-    return "other"
-
-
-def _read_jsonl(path: str) -> list[dict[str, Any]]:
-    rows = []
-    with open(path, encoding="utf-8") as f:
-        for line in f:
-            try:
-                rows.append(json.loads(line))
-            except json.JSONDecodeError:
-                continue  # a line cut by a killed run
-    return rows
-
-
-def _trial_rows(sweep_dir: str, root: str) -> list[dict[str, Any]]:
-    """The evaluation rows of the trial folder ``root``."""
-    rows = []
-    with open(os.path.join(root, "trial.json"), encoding="utf-8") as f:
-        planned = json.load(f)
-    rel = os.path.relpath(root, sweep_dir).split(os.sep)
-    task, method = rel[0], rel[1]
-    base = {"task": task, "env": planned["env"], "suite": suite_of(planned["env"]),
-            "method": method, "algo": planned["algo"], "seed": planned["seed"]}  # fmt: skip
-    events = []
-    if os.path.exists(os.path.join(root, "metrics.jsonl")):
-        events = [e for e in _read_jsonl(os.path.join(root, "metrics.jsonl"))
-                  if e.get("event") == "eval"]  # fmt: skip
-    final = None
-    if os.path.exists(os.path.join(root, "eval.json")):
-        with open(os.path.join(root, "eval.json"), encoding="utf-8") as f:
-            final = json.load(f)
-    for i, e in enumerate(events):
-        is_final = final is not None and i == len(events) - 1
-        success = e.get("eval/success_rate")
-        for value in (e["eval/return_true"], success):
-            if value is not None and (
-                isinstance(value, bool) or not isinstance(value, (int, float))
-            ):
-                raise TypeError(f"an evaluation row holds {value!r} where a number belongs")
-        rows.append({
-            **base, "step": int(e["step"]), "final": is_final,
-            "score": success if success is not None else e["eval/return_true"],
-            "return_true": e["eval/return_true"], "success_rate": success,
-        })  # fmt: skip
-    return rows
-
-
-def gather(sweep_dir: str, recorded: str | os.PathLike[str] | None = None) -> Any:
-    """Every evaluation of every trial under ``sweep_dir`` as a tidy ``pandas.DataFrame``.
-
-    Columns: ``task, env, suite, method, algo, seed, step, final, score, return_true,
-    success_rate``; ``final`` marks the evaluation in ``eval.json``.
-
-    Args:
-        sweep_dir: The sweep's ``--out`` folder.
-        recorded: An earlier report's ``results.csv``: its rows are added for the trials that
-            ``sweep_dir`` does not hold (see :mod:`pbrl_gym.sweep.recorded`).
-
-    Raises:
-        ConfigError: If neither ``sweep_dir`` nor ``recorded`` holds a trial.
-    """
-    import pandas as pd
-
-    rows = []
-    for root, _dirs, files in os.walk(sweep_dir):
-        if "trial.json" not in files:
-            continue
-        try:
-            rows += _trial_rows(sweep_dir, root)
-        except (ValueError, KeyError, TypeError, AttributeError) as exc:  # JSON, layout, values
-            raise ConfigError(
-                f"report({sweep_dir!r}): the trial folder {root} holds a damaged or foreign "
-                f"trial.json, eval.json or metrics.jsonl ({type(exc).__name__}: {exc}); fix or "
-                "remove it (pbrl-gym sweep runs it again)."
-            ) from None
-    table = pd.DataFrame(rows, columns=list(COLUMNS))
-    if recorded is not None:
-        kept = load_recorded(recorded)
-        here = set(zip(table["task"], table["method"], table["seed"], strict=True))
-        keys = zip(kept["task"], kept["method"], kept["seed"], strict=True)
-        kept = kept[[k not in here for k in keys]]
-        table = pd.concat([table, kept], ignore_index=True) if len(table) else kept
-    if not len(table):
-        raise ConfigError(
-            f"report({sweep_dir!r}): expected trial folders written by pbrl-gym sweep "
-            "(with trial.json and metrics.jsonl); found none. Pass the sweep's --out folder."
-        )
-    table["final"] = table["final"].astype(bool)
-    return table.sort_values(["task", "method", "seed", "step"], ignore_index=True)
 
 
 def normalise(final: Any, baseline: str | None) -> tuple[Any, list[str]]:
@@ -217,7 +121,8 @@ def aggregate(
     out = []
     for group in [*sorted(set(final["suite"])), "all"]:
         part = final if group == "all" else final[final["suite"] == group]
-        present = [m for m in methods if m in set(part["method"])]
+        scored = part.dropna(subset=["normalized_score"])
+        present = [m for m in methods if m in set(scored["method"])]
         if not present:
             continue
         mats, tasks = _matrices(part, present)
@@ -225,10 +130,12 @@ def aggregate(
             continue
         est, ci = bootstrap(mats, both, seed, reps)
         for m in present:
+            one = mats[m].shape[0] < 2  # a bootstrap of one run per task has no spread
             for k, metric in enumerate(("iqm", "mean")):
                 out.append({
                     "group": group, "method": m, "metric": metric, "estimate": est[m][k],
-                    "ci_low": ci[m][0, k], "ci_high": ci[m][1, k],
+                    "ci_low": np.nan if one else ci[m][0, k],
+                    "ci_high": np.nan if one else ci[m][1, k],
                     "tasks": len(tasks), "runs_per_task": mats[m].shape[0],
                 })  # fmt: skip
     return out
@@ -249,8 +156,10 @@ def improvement(
         pair = {f"{x},{y}": (mats[x], mats[y])}
         est, ci = bootstrap(pair, metrics.probability_of_improvement, seed, reps)
         key = f"{x},{y}"
+        one = mats[x].shape[0] < 2
         out.append({"x": x, "y": y, "probability": float(est[key]),
-                    "ci_low": float(ci[key][0]), "ci_high": float(ci[key][1]),
+                    "ci_low": np.nan if one else float(ci[key][0]),
+                    "ci_high": np.nan if one else float(ci[key][1]),
                     "tasks": len(tasks), "runs_per_task": mats[x].shape[0]})  # fmt: skip
     return out
 
@@ -306,6 +215,32 @@ def _markdown(per_task: Any, scores: list[dict], prob: list[dict], notes: list[s
     if notes:
         lines += ["", "Notes:", ""] + [f"- {n}" for n in notes]
     return "\n".join(lines) + "\n"
+
+
+def _folder_notes(sweep_dir: str, table: Any) -> list[str]:
+    """Notes on the trial folders: left out of the plan, failed after their evaluation, and
+    planned trials without a final evaluation."""
+    found, notes = survey(sweep_dir), []
+    if found.not_planned:
+        notes.append(f"{len(found.not_planned)} trial folders are not in this sweep's plan "
+                     f"(sweep.json) and are left out: {', '.join(found.not_planned)}")  # fmt: skip
+    for tid, rc in sorted(found.failed.items()):
+        notes.append(f"{tid}: its run exited with status {rc} after its evaluation, so it is "
+                     "not counted as finished (see its train.log)")  # fmt: skip
+    rows = table[["task", "method", "seed"]].itertuples(index=False)
+    ids = {f"{t}/{m}/seed-{s}" for t, m, s in rows}
+    done = {f"{t}/{m}/seed-{s}" for t, m, s in
+            table[table["final"]][["task", "method", "seed"]].itertuples(index=False)}  # fmt: skip
+    left = len((set(found.planned) if found.planned is not None else ids) - done)
+    if left:
+        notes.append(f"{left} trials have not finished; only their learning curves are shown")
+    return notes
+
+
+def _nan_notes(final: Any) -> list[str]:
+    bad = final[final["score"].isna()].groupby(["task", "method"]).size()
+    return [f"{task}/{method}: {n} final scores are NaN and left out of the scores"
+            for (task, method), n in bad.items()]  # fmt: skip
 
 
 def _check_methods(table: Any, baseline: str | None, pairs: list[tuple[str, str]] | None) -> None:
@@ -377,14 +312,17 @@ def report(
         table.to_parquet(files[-1], index=False)
     final, notes = normalise(table[table["final"]], baseline)
     final.to_csv(os.path.join(out, "final.csv"), index=False)
-    unfinished = table.groupby(["task", "method", "seed"])["final"].any()
-    if (~unfinished).any():
-        notes.append(f"{int((~unfinished).sum())} trials have not finished; only their "
-                     "learning curves are shown")  # fmt: skip
+    notes = _folder_notes(sweep_dir, table) + notes + _nan_notes(final)
     methods = list(dict.fromkeys(final["method"]))
     scores = aggregate(final, methods, reps=reps) if len(final) else []
     pairs = default_pairs(methods, baseline) if pairs is None else pairs
     prob = improvement(final, pairs, reps=reps) if len(final) else []
+    scored = {(p["x"], p["y"]) for p in prob}
+    notes += [f"pair {x}:{y}: no task where both have finished runs, so no probability of "
+              "improvement" for x, y in pairs if (x, y) not in scored]  # fmt: skip
+    if any(r["runs_per_task"] < 2 for r in [*scores, *prob]):
+        notes.append("an interval needs 2 or more runs per task; with 1 run per task it is "
+                     "shown as -")  # fmt: skip
     pd.DataFrame(scores).to_csv(os.path.join(out, "scores.csv"), index=False)
     pd.DataFrame(prob).to_csv(os.path.join(out, "improvement.csv"), index=False)
     per_task = final.pivot_table(index="task", columns="method", values="score",

@@ -31,7 +31,14 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from pbrl_gym.errors import ClusterError
-from pbrl_gym.sweep.plan import Trial, check_planned, plan_trials, steps_done, trial_status
+from pbrl_gym.sweep.plan import (
+    EXIT_FILE,
+    Trial,
+    check_planned,
+    plan_trials,
+    steps_done,
+    trial_status,
+)
 from pbrl_gym.sweep.progress import Progress
 from pbrl_gym.sweep.recorded import check_recorded, finished_trials, load_recorded
 from pbrl_gym.sweep.spec import SweepSpec
@@ -88,7 +95,10 @@ def run_trial(argv: list[str], out: str, env_vars: dict[str, str]) -> dict[str, 
                 proc.kill()
                 rc = proc.wait()
     os.remove(os.path.join(out, PID_FILE))
-    return {"rc": rc, "wall_s": time.monotonic() - t0}
+    result = {"rc": rc, "wall_s": time.monotonic() - t0}
+    with open(os.path.join(out, EXIT_FILE), "w", encoding="utf-8") as f:
+        json.dump(result, f)
+    return result
 
 
 def _interrupt_local(trials: list[Trial]) -> set[str]:
@@ -130,6 +140,24 @@ def _write_plan(spec: SweepSpec, trials: list[Trial], out: str) -> None:
     }  # fmt: skip
     with open(os.path.join(out, "sweep.json"), "w", encoding="utf-8") as f:
         json.dump(plan, f, indent=2)
+
+
+def _outcome(ref: Any, trial: Trial, address: str | None) -> str | None:
+    """None when the trial's Ray task finished it, else why not."""
+    import ray
+
+    try:
+        rc = ray.get(ref)["rc"]
+    except ray.exceptions.RayError as exc:  # a worker or node lost, an error in run_trial
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
+        return f"its Ray task failed: {type(exc).__name__}: {first}"
+    if rc != 0:
+        return f"exit {rc}"
+    if trial_status(trial) != "done":
+        where = (" on a cluster, --out must be a folder every node sees at the same path"
+                 if address is not None else "")  # fmt: skip
+        return f"exit 0 without writing eval.json{where}"
+    return None
 
 
 AUTH_MODE = "RAY_AUTH_MODE"
@@ -262,13 +290,12 @@ def run_sweep(
             ready, _ = ray.wait(list(running), num_returns=1, timeout=poll_s)
             for ref in ready:
                 t = running.pop(ref)
-                res = ray.get(ref)
-                if res["rc"] == 0 and trial_status(t) == "done":
+                why = _outcome(ref, t, address)
+                if why is None:
                     result.done.append(t.trial_id)
                 else:
                     result.failed[t.trial_id] = os.path.join(t.out, "train.log")
-                    echo(f"trial {t.trial_id} failed (exit {res['rc']}); see "
-                         f"{result.failed[t.trial_id]}")  # fmt: skip
+                    echo(f"trial {t.trial_id} failed ({why}); see {result.failed[t.trial_id]}")
         show()
     except KeyboardInterrupt:
         echo(f"stopping {len(running)} running trials (each saves a checkpoint) ...")

@@ -16,8 +16,9 @@ safe loader, with ``3e-4`` read as a float as in YAML 1.2); the TOML layout::
     max_feedback = 40
     extra_algos = ["sac-true"]      # run on this task besides `algos` (`algos` replaces them)
 
-    [[overrides]]                   # optional: every trial once per entry, named by `name`
-    name = "eta0.3"
+    [[overrides]]                   # optional: the trials of `algos` once per entry
+    name = "eta0.3"                 # method "star+eta0.3"
+    algos = ["star"]                # default: every algorithm but the baseline
     eta = 0.3
 
 and the same in YAML::
@@ -34,6 +35,12 @@ Flag names are the ``pbrl-gym train`` flags without the dashes, with ``_`` or ``
 trials of preference-based algorithms (a ``sac-true`` trial trains on the true reward and gets
 none of them). ``env``, ``algo``, ``seed`` and ``out`` come from the file's structure and the
 sweep's ``--out``; ``resume`` and ``progress`` are the sweep's own.
+
+An override applies to the algorithms its ``algos`` names, by default to every algorithm but the
+``baseline`` (which normalises the scores, so it keeps its name and settings). An algorithm that
+some override applies to runs once per such override (``star+eta0.3``), and not without one; an
+algorithm that none applies to runs once, as itself. ``seeds`` defaults to ``[0]``; ``baseline``
+defaults to ``sac-true`` where a task runs it, and to none (raw scores) where none does.
 
 Example:
     >>> spec = parse_sweep({"seeds": [0, 1], "algos": ["pebble"],
@@ -67,6 +74,7 @@ __all__ = [
 
 TOP_KEYS = ("name", "seeds", "algos", "baseline", "flags", "tasks", "overrides")
 TASK_KEYS = ("env", "name", "algos", "extra_algos")
+OVERRIDE_KEYS = ("name", "algos")
 #: TrainSpec fields a sweep sets itself (from its structure) or never passes on.
 RESERVED_FLAGS = ("env", "algo", "seed", "out", "progress")
 
@@ -130,6 +138,14 @@ class Override:
     """Suffix of the method name (``star+NAME``) and of its trial folders."""
     flags: dict[str, Any] = field(default_factory=dict)
     """Train flags of the override (they win over the task's and the sweep's)."""
+    algos: tuple[str, ...] | None = None
+    """The algorithms it applies to; None: every algorithm but the sweep's baseline."""
+
+    def applies_to(self, algo: str, baseline: str | None) -> bool:
+        """Whether trials of ``algo`` run with this override."""
+        if not self.name:  # the unnamed, empty override of a file without overrides
+            return True
+        return algo != baseline if self.algos is None else algo in self.algos
 
 
 @dataclass(frozen=True)
@@ -297,6 +313,15 @@ def parse_sweep(data: dict[str, Any]) -> SweepSpec:
             )
         names.add(name)
         tasks.append(TaskSpec(raw["env"], name, tuple(dict.fromkeys(task_algos)), flags))
+    planned = {a for t in tasks for a in t.algos}
+    baseline = data.get("baseline", "sac-true" if "sac-true" in planned else None)
+    if baseline is not None and not isinstance(baseline, str):
+        raise ConfigError(f"sweep file: `baseline` expected a method name; got {baseline!r}.")
+    if baseline and baseline not in planned:
+        raise ConfigError(
+            f"sweep file: `baseline` {baseline!r} is not an algorithm of any task; expected one "
+            f"of {sorted(planned)} (or remove the key)."
+        )
     overrides = []
     overrides_raw = data.get("overrides", [])
     if not isinstance(overrides_raw, list):
@@ -308,11 +333,23 @@ def parse_sweep(data: dict[str, Any]) -> SweepSpec:
         raw = _table(where, raw)
         name = raw.get("name")
         _check_folder_name(f"{where} `name`", name)
-        flags = _check_flags(where, {k: v for k, v in raw.items() if k != "name"})
-        overrides.append(Override(name, flags))
-    baseline = data.get("baseline", "sac-true")
-    if baseline is not None and not isinstance(baseline, str):
-        raise ConfigError(f"sweep file: `baseline` expected a method name; got {baseline!r}.")
+        if name in {o.name for o in overrides}:
+            raise ConfigError(
+                f"sweep file: override name {name!r} appears twice; expected one name per "
+                "[[overrides]] table (it names the method and its folders)."
+            )
+        own = {k: v for k, v in raw.items() if k not in OVERRIDE_KEYS}
+        flags = _check_flags(where, own, also=OVERRIDE_KEYS)
+        applies = None
+        if "algos" in raw:
+            applies = _str_list(f"{where} `algos`", raw["algos"])
+            unknown = sorted(set(applies) - planned)
+            if not applies or unknown:
+                raise ConfigError(
+                    f"sweep file: {where} `algos` expected algorithms the tasks run, from "
+                    f"{sorted(planned)}; got {list(applies)}."
+                )
+        overrides.append(Override(name, flags, applies))
     return SweepSpec(
         tasks=tuple(tasks), seeds=tuple(seeds), overrides=tuple(overrides) or (Override(""),),
         baseline=baseline or None, name=str(data.get("name", "sweep")),

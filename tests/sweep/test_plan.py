@@ -6,7 +6,7 @@ import pytest
 
 from pbrl_gym.errors import ConfigError
 from pbrl_gym.sweep import parse_sweep, plan_trials, trial_status
-from pbrl_gym.sweep.plan import check_planned, steps_done
+from pbrl_gym.sweep.plan import EXIT_FILE, check_planned, last_exit, steps_done
 
 SPEC = {"seeds": [3, 4], "algos": ["star-sac", "star"], "flags": {"steps": 300, "rerun": False},
         "tasks": [{"env": "Pendulum-v1", "max_feedback": 20, "reward_hidden_sizes": [8, 8]}],
@@ -120,3 +120,28 @@ def test_a_changed_plan_is_refused(tmp_path):
         r"sweep file now plans .*'steps': 400.*Use another --out",
     ):
         check_planned(changed)
+
+
+def test_a_run_that_failed_after_its_evaluation_is_not_done(tmp_path):
+    trial = plan_trials(parse_sweep(SPEC), tmp_path)[0]
+    check_planned(trial)
+    folder = tmp_path / trial.trial_id
+    (folder / "eval.json").write_text("{}")
+    assert trial_status(trial) == "done" and last_exit(str(folder)) is None  # no exit.json
+    (folder / EXIT_FILE).write_text(json.dumps({"rc": 2, "wall_s": 1.0}))
+    assert last_exit(str(folder)) == 2 and trial_status(trial) == "new"
+    (folder / EXIT_FILE).write_text(json.dumps({"rc": 0, "wall_s": 1.0}))
+    assert trial_status(trial) == "done"
+
+
+def test_an_env_id_no_suite_knows_is_refused_at_planning(tmp_path):
+    spec = parse_sweep({**SPEC, "tasks": [{"env": "Pendulum-v9", "name": "pend"}]})
+    with pytest.raises(ConfigError, match=r"task 'pend': make\('Pendulum-v9'\): unknown env id"):
+        plan_trials(spec, tmp_path)
+
+
+def test_overrides_leave_the_baseline_as_itself(tmp_path):
+    spec = parse_sweep({**SPEC, "algos": ["sac-true", "star"], "overrides": [
+        {"name": "b", "algos": ["star"], "eta": 0.5}, {"name": "c", "batch": 64}]})  # fmt: skip
+    methods = [t.method for t in plan_trials(spec, tmp_path) if t.seed == 3]
+    assert methods == ["sac-true", "star+b", "star+c"]

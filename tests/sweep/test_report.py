@@ -174,3 +174,61 @@ def test_a_damaged_trial_folder_is_named(tmp_path, damage):
     damage(folder)
     with pytest.raises(ConfigError, match=r"the trial folder .*seed-0 holds a damaged or foreign"):
         gather(str(tmp_path))
+
+
+def _plan(root, trial_ids, baseline="sac-true"):
+    (root / "sweep.json").write_text(json.dumps({"name": "s", "baseline": baseline,
+                                                 "trials": trial_ids}))  # fmt: skip
+
+
+def test_folders_the_plan_does_not_hold_are_left_out_and_named(sweep_dir):
+    planned = [f"cheetah/{m}/seed-{s}" for m in ("sac-true", "star") for s in (0, 1)]
+    _plan(sweep_dir, planned + ["cheetah/star/seed-5"])  # seed 5: planned, never started
+    write_trial(sweep_dir, "cheetah", CHEETAH, "pebble", 0, [9.0])  # a method since dropped
+    table = gather(str(sweep_dir))
+    assert set(table["task"]) == {"cheetah"} and "pebble" not in set(table["method"])
+    text = report(str(sweep_dir), reps=50, plots=False)["markdown"]
+    assert (
+        "6 trial folders are not in this sweep's plan (sweep.json) and are left out: "
+        "button/sac-true/seed-0"
+    ) in text and "cheetah/pebble/seed-0" in text
+    assert "1 trials have not finished" in text  # the planned seed 5
+
+
+def test_a_run_that_failed_after_its_evaluation_is_not_scored(sweep_dir):
+    folder = sweep_dir / "cheetah" / "star" / "seed-1"
+    (folder / "exit.json").write_text(json.dumps({"rc": 2, "wall_s": 3.0}))
+    table = gather(str(sweep_dir))
+    mine = table[(table["task"] == "cheetah") & (table["method"] == "star")]
+    assert mine["final"].tolist() == [False, True, False, False]  # seed 0 final, seed 1 not
+    text = report(str(sweep_dir), reps=50, plots=False)["markdown"]
+    assert (
+        "cheetah/star/seed-1: its run exited with status 2 after its evaluation, so it is "
+        "not counted as finished"
+    ) in text
+    assert "| cheetah | 15 ± 7.1 (n=2) | 15 ± 0 (n=1) |" in text
+
+
+def test_one_run_per_task_has_no_interval_and_nan_scores_and_lost_pairs_are_noted(tmp_path):
+    write_trial(tmp_path, "cheetah", CHEETAH, "sac-true", 0, [1.0])
+    write_trial(tmp_path, "cheetah", CHEETAH, "star", 0, [1.5])
+    write_trial(tmp_path, "cheetah", CHEETAH, "pebble", 0, [float("nan")])
+    out = report(str(tmp_path), pairs=[("star", "sac-true"), ("star", "pebble")], reps=50,
+                 plots=True)  # fmt: skip
+    star = [r for r in out["scores"] if r["method"] == "star" and r["group"] == "all"]
+    assert all(np.isnan(r["ci_low"]) and np.isnan(r["ci_high"]) for r in star)
+    assert "| all | star | 1 x 1 | 1.500 [-, -] | 1.500 [-, -] |" in out["markdown"]
+    assert "an interval needs 2 or more runs per task" in out["markdown"]
+    assert "cheetah/pebble: 1 final scores are NaN and left out of the scores" in out["markdown"]
+    assert (
+        "pair star:pebble: no task where both have finished runs, so no probability of improvement"
+    ) in out["markdown"]
+    assert (tmp_path / "report" / "scores.png").read_bytes()[:4] == b"\x89PNG"
+
+
+def test_a_folder_of_sweep_folders_points_to_them(tmp_path):
+    write_trial(tmp_path / "s1", "cheetah", CHEETAH, "star", 0, [1.0])
+    _plan(tmp_path / "s1", ["cheetah/star/seed-0"])
+    with pytest.raises(ConfigError, match=r"found none\. The sweep folders below it are "
+                                          r"\['.*s1'\]: report each one"):  # fmt: skip
+        gather(str(tmp_path))

@@ -14,7 +14,7 @@ import pytest
 
 from pbrl_gym.cli import main
 from pbrl_gym.sweep import load_sweep, parse_sweep, plan_trials, trial_status
-from pbrl_gym.sweep.runner import cluster_auth_mode, free_cores, run_sweep
+from pbrl_gym.sweep.runner import cluster_auth_mode, free_cores, run_sweep, run_trial
 
 TINY = {"steps": 200, "hidden": 16, "batch": 16, "segment_length": 10, "max_feedback": 10,
         "reward_updates": 5, "eval_episodes": 1, "eval_every": 100, "rerun": False}  # fmt: skip
@@ -58,6 +58,7 @@ def test_sweep_runs_on_ray_skips_done_trials_and_resumes_stopped_ones(tmp_path):
     assert lines[-1].startswith("done 4, running 0, left 0 | 800/800 steps (100%)")
     log = (tmp_path / trials[0].trial_id / "train.log").read_text()
     assert log.startswith("$ pbrl-gym train --env Pendulum-v1 --algo sac-true --seed 0")
+    assert json.loads((tmp_path / trials[0].trial_id / "exit.json").read_text())["rc"] == 0
     # A stopped trial resumes from its checkpoint; done ones skip. To stop one at its step-100
     # checkpoint, train it again for 100 steps (at 100 and 200 steps the scaled schedule and so
     # the agent's configuration are the same, checked below) and plan it for 200.
@@ -82,6 +83,48 @@ def test_sweep_runs_on_ray_skips_done_trials_and_resumes_stopped_ones(tmp_path):
     rows = [json.loads(line) for line in (folder / "metrics.jsonl").read_text().splitlines()]
     evals = [r["step"] for r in rows if r["event"] == "eval"]
     assert evals == [100, 200]  # step 100 from before the stop, once; 200 from the resumed run
+
+
+def test_dry_run_prints_the_plan_and_writes_nothing(tmp_path, capsys):
+    path = tmp_path / "s.toml"
+    path.write_text('seeds = [0]\nalgos = ["sac-true", "star"]\n[flags]\nsteps = 300\n'
+                    '[[tasks]]\nenv = "Pendulum-v1"\n')  # fmt: skip
+    out = tmp_path / "o"
+    assert main(["sweep", str(path), "--out", str(out), "--dry-run"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[0].startswith("Pendulum-v1/sac-true/seed-0  new  pbrl-gym train --env "
+                               "Pendulum-v1 --algo sac-true --seed 0 --out ")  # fmt: skip
+    assert lines[-1] == "2 trials (2 new); --dry-run: nothing was run or written"
+    assert not out.exists()
+    trial = plan_trials(parse_sweep({"seeds": [0], "algos": ["sac-true"], "flags": {"steps": 9},
+                                     "tasks": [{"env": "Pendulum-v1"}]}), out)[0]  # fmt: skip
+    from pbrl_gym.sweep.plan import check_planned
+
+    check_planned(trial)  # the folder now holds a trial planned for 9 steps
+    assert main(["sweep", str(path), "--out", str(out), "--dry-run"]) == 2
+    assert "Pendulum-v1/sac-true/seed-0  changed" in capsys.readouterr().out
+
+
+def test_a_trial_records_its_exit_status(tmp_path):
+    out = str(tmp_path / "trial")
+    res = run_trial(["train", "--env", "Pendulum-v9", "--out", out], out, {})
+    assert res["rc"] == 2
+    assert json.loads((tmp_path / "trial" / "exit.json").read_text())["rc"] == 2
+    assert "unknown env id" in (tmp_path / "trial" / "train.log").read_text()
+    assert not (tmp_path / "trial" / "train.pid").exists()
+
+
+@pytest.mark.slow
+def test_a_failed_ray_task_fails_its_trial_and_the_sweep_goes_on(tmp_path):
+    spec = parse_sweep({"seeds": [0, 1], "algos": ["sac-true"], "flags": TINY,
+                        "tasks": [{"env": "Pendulum-v1"}]})  # fmt: skip
+    broken, fine = plan_trials(spec, tmp_path)
+    os.makedirs(os.path.join(broken.out, "train.log"))  # run_trial cannot open its log
+    lines: list[str] = []
+    result = run_sweep(spec, tmp_path, max_parallel=1, echo=lines.append, poll_s=2)
+    assert result.done == [fine.trial_id] and list(result.failed) == [broken.trial_id]
+    assert any(f"trial {broken.trial_id} failed (its Ray task failed: " in line
+               and "IsADirectoryError" in line for line in lines), lines  # fmt: skip
 
 
 @pytest.mark.slow

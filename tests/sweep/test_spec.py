@@ -178,3 +178,52 @@ def test_task_and_override_names_must_be_one_folder_name(name):
 def test_a_single_tasks_table_is_named_as_such():
     with pytest.raises(ConfigError, match=r"got one table .* \(written \[tasks\]\?\)"):
         parse_sweep({**BASE, "tasks": {"env": "Pendulum-v1"}})
+
+
+def test_an_override_applies_to_every_algorithm_but_the_baseline_unless_it_names_them():
+    overrides = [{"name": "b64", "batch": 64}, {"name": "eta0.3", "algos": ["star"], "eta": 0.3}]
+    algos = ["sac-true", "pebble", "star"]
+    spec = parse_sweep({"algos": algos, "tasks": [{"env": "Pendulum-v1"}], "overrides": overrides})
+    b64, eta = spec.overrides
+    assert spec.baseline == "sac-true" and b64.algos is None and eta.algos == ("star",)
+    assert [b64.applies_to(a, "sac-true") for a in ("sac-true", "pebble", "star")] == [
+        False, True, True]  # fmt: skip
+    assert [eta.applies_to(a, "sac-true") for a in ("sac-true", "pebble", "star")] == [
+        False, False, True]  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    ("overrides", "match"),
+    [
+        ([{"name": "a"}, {"name": "a", "eta": 0.5}], r"override name 'a' appears twice"),
+        (
+            [{"name": "a", "algos": ["star"]}],
+            r"#1 `algos` expected algorithms the tasks run, from \['pebble'\]; got \['star'\]",
+        ),
+        ([{"name": "a", "algos": []}], r"#1 `algos` expected algorithms the tasks run"),
+        ([{"name": "a", "algos": "pebble"}], r"#1 `algos` expected a list of strings"),
+    ],
+)
+def test_override_names_and_algorithms_are_checked(overrides, match):
+    with pytest.raises(ConfigError, match=match):
+        parse_sweep({**BASE, "overrides": overrides})
+
+
+def test_the_baseline_is_a_planned_algorithm_and_defaults_to_sac_true_where_it_runs():
+    assert parse_sweep(BASE).baseline is None  # no task runs sac-true: raw scores
+    assert parse_sweep({**BASE, "algos": ["pebble", "sac-true"]}).baseline == "sac-true"
+    with pytest.raises(ConfigError, match=r"`baseline` 'sac_true' is not an algorithm of any "
+                                          r"task; expected one of \['pebble'\]"):  # fmt: skip
+        parse_sweep({**BASE, "baseline": "sac_true"})
+
+
+def test_the_docs_sweep_file_plans(tmp_path):
+    import re
+    import tomllib
+
+    from pbrl_gym.sweep import plan_trials
+
+    text = open("docs/sweeps.md", encoding="utf-8").read()
+    block = re.search(r"```toml\n(.*?)```", text, re.S).group(1)
+    trials = plan_trials(parse_sweep(tomllib.loads(block)), tmp_path)
+    assert sorted({t.method for t in trials}) == ["pebble", "sac-true", "star+eta0.3"]

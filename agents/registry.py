@@ -171,6 +171,12 @@ def load(path: str | os.PathLike[str], env: Any = None, device: str | None = Non
             f"agent.save(); got {type(checkpoint).__name__}"
             + (f" with keys {sorted(checkpoint)[:8]}" if isinstance(checkpoint, dict) else "")
         )
+    if str(checkpoint["algo"]).startswith("offline-"):
+        raise CheckpointError(
+            f"load({os.fspath(path)!r}): the checkpoint of an offline agent "
+            f"({checkpoint['algo']}, written by pbrl-gym train-offline); expected one of "
+            "pbrl-gym train. Load it with agents.offline.OfflineAgent.load_policy(path)."
+        )
     try:
         cls = get(checkpoint["algo"])
     except ConfigError as exc:

@@ -3,14 +3,17 @@ asked (``--overwrite``), so that two runs' files are never mixed."""
 
 from __future__ import annotations
 
-import glob
 import os
 import shutil
 from collections.abc import Callable, Sequence
 
 from pbrl_gym.errors import ConfigError
 
-__all__ = ["replace_earlier_run"]
+__all__ = ["COMPANIONS", "replace_earlier_run"]
+
+COMPANIONS = ("-wal", "-shm", "-journal", ".tmp")
+"""Suffixes of a run file's companions: SQLite's side files, and the temporary file of an
+interrupted whole-file write (:func:`pbrl_gym._files.replaced`)."""
 
 
 def replace_earlier_run(
@@ -19,8 +22,9 @@ def replace_earlier_run(
     overwrite: bool,
     refusal: Callable[[list[str]], str],
 ) -> list[str]:
-    """Remove the files or folders ``names`` (and their ``name*`` companions, e.g. SQLite's
-    ``-wal``) of an earlier run in ``out`` when ``overwrite``; returns the names found.
+    """Remove the files or folders ``names`` (and their :data:`COMPANIONS`, e.g. SQLite's
+    ``-wal``) of an earlier run in ``out`` when ``overwrite``; returns the names found. Nothing
+    else in ``out`` is touched (a user's ``labels.jsonl.bak`` stays).
 
     Raises:
         ConfigError: ``refusal(found)`` when some are found and not ``overwrite``.
@@ -29,9 +33,9 @@ def replace_earlier_run(
     if found and not overwrite:
         raise ConfigError(refusal(found))
     for name in found:
-        for path in glob.glob(os.path.join(glob.escape(os.fspath(out)), glob.escape(name) + "*")):
+        for path in (os.path.join(out, name + s) for s in ("", *COMPANIONS)):
             if os.path.isdir(path):
                 shutil.rmtree(path)
-            else:
+            elif os.path.exists(path):
                 os.remove(path)
     return found

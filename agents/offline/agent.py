@@ -71,7 +71,8 @@ class OfflineConfig:
     batch_size: int = 256
     """Transitions per gradient step."""
     lr: float = 3e-4
-    """Adam learning rate of every network."""
+    """Adam learning rate of the actor, critics and value network (STAR's conservative critic
+    Q_xi, V_xi uses its own, ``star.lr``)."""
     gamma: float = 0.99
     """Discount factor."""
     tau: float = 0.005

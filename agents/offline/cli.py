@@ -18,6 +18,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import sys
 import typing
 
 from agents.conservative import STARConfig
@@ -73,8 +74,8 @@ def add_train_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--feedback",
         type=int,
-        default=100,
-        help="scripted pairs, or the most pairs read from FILE (%(default)s)",
+        default=None,
+        help="scripted pairs (default 100), or the most pairs read from FILE (default: all)",
     )
     parser.add_argument(
         "--segment-length", type=int, default=100, help="steps per segment (%(default)s)"
@@ -91,6 +92,17 @@ def add_train_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--overwrite", action="store_true",
                         help="replace an earlier run in --out (without it a used folder is "
                              "refused)")  # fmt: skip
+    parser.add_argument(
+        "--device",
+        default="cpu",
+        help="torch device of the agent's networks, e.g. cuda (%(default)s)",
+    )
+    parser.add_argument(
+        "--progress",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="show a progress bar of the agent's steps (%(default)s)",
+    )
     docs = _field_docs(OfflineConfig)
     for f, typ in _config_fields(OfflineConfig):
         flag = "--" + f.name.replace("_", "-")
@@ -138,19 +150,34 @@ def reward_config(args: argparse.Namespace) -> PreferenceConfig | None:
 
 def run_train(args: argparse.Namespace) -> int:
     """Run ``train-offline`` with parsed ``args``; prints the final evaluation."""
-    from agents.offline.train import train_offline
 
     values = {f.name: getattr(args, f.name) for f, _ in _config_fields(OfflineConfig)}
     star = dataclasses.replace(STARConfig(), **{n: getattr(args, n) for n in _STAR_FIELDS})
     cfg = OfflineConfig(star=star, **values)
     rcfg = reward_config(args)
     out = args.out or f"runs/offline-{args.algo}-{args.dataset.replace('/', '_')}-s{args.seed}"
-    summary = train_offline(
-        args.dataset, algo=args.algo, labels=args.labels, feedback=args.feedback,
-        steps=args.steps, seed=args.seed, out=out, segment_length=args.segment_length,
-        agent_config=cfg, reward_config=rcfg, eval_episodes=args.eval_episodes,
-        overwrite=args.overwrite,
-    )  # fmt: skip
+    bar = None
+    if args.progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=args.steps, desc=f"{args.algo} {args.dataset}", unit="step",
+                   mininterval=0.5, file=sys.stderr)  # fmt: skip
+    try:
+        summary = _train(args, out, cfg, rcfg, bar)
+    except KeyboardInterrupt:
+        print(
+            f"stopped; an offline run saves its checkpoint only at its end, so {out} holds "
+            "no agent. Run the command again with --overwrite to start over.",
+            file=sys.stderr,
+        )
+        return 130
+    finally:
+        if bar is not None:
+            bar.close()
+    used, held = summary.get("reward/pairs"), summary.get("reward/pairs_held")
+    if used is not None and held is not None and used < held and args.labels != "scripted":
+        print(f"trained on the first {used:.0f} of the {held:.0f} labelled pairs of "
+              f"{args.labels} (--feedback {args.feedback})")  # fmt: skip
     print("final evaluation (true reward):\n  " + "\n  ".join(
         f"{k} = {v:.4g}" for k, v in summary.items()))  # fmt: skip
     print(
@@ -158,6 +185,18 @@ def run_train(args: argparse.Namespace) -> int:
         + (", prefs.sqlite, labels.jsonl" if args.algo in ("star", "mr") else "")
     )
     return 0
+
+
+def _train(args: argparse.Namespace, out: str, cfg: OfflineConfig, rcfg: PreferenceConfig | None,
+           bar: object) -> dict[str, float]:  # fmt: skip
+    from agents.offline.train import train_offline
+
+    return train_offline(
+        args.dataset, algo=args.algo, labels=args.labels, feedback=args.feedback,
+        steps=args.steps, seed=args.seed, out=out, segment_length=args.segment_length,
+        agent_config=cfg, reward_config=rcfg, eval_episodes=args.eval_episodes,
+        overwrite=args.overwrite, device=args.device, progress=bar,
+    )  # fmt: skip
 
 
 def add_collect_arguments(parser: argparse.ArgumentParser) -> None:

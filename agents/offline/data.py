@@ -291,10 +291,13 @@ def load_minari(dataset: str | os.PathLike[str] | Any) -> OfflineDataset:
         else:
             try:
                 mds = minari.load_dataset(str(dataset))
-            except FileNotFoundError as exc:
+            except FileNotFoundError:
+                local = sorted(minari.list_local_datasets())
                 raise FileNotFoundError(
-                    f"load_minari({str(dataset)!r}): no local Minari dataset of that id or path "
-                    f"({exc}). Download it first (minari download {dataset}) or set "
+                    f"load_minari({str(dataset)!r}): no local Minari dataset of that id or path; "
+                    f"the local ones (under {minari.storage.get_dataset_path()}) are "
+                    f"{local or 'none'}. Fetch it first with `minari download {dataset}` where "
+                    "the network is reachable, write one with `pbrl-gym collect`, or set "
                     "MINARI_DATASETS_PATH to the folder that holds it."
                 ) from None
     _check_spaces(mds.observation_space, mds.action_space, f"load_minari({mds.id!r})")
@@ -315,7 +318,7 @@ def load_minari(dataset: str | os.PathLike[str] | Any) -> OfflineDataset:
         str(mds.id), np.concatenate(obs), np.concatenate(nxt), np.concatenate(act),
         np.concatenate(rew), np.concatenate(term), np.concatenate(trunc),
         np.asarray(lengths, np.int64), mds.observation_space, mds.action_space,
-        mds.recover_environment if mds.env_spec is not None else None,
+        (lambda: mds.recover_environment(eval_env=True)) if mds.env_spec is not None else None,
         None if ref_min is None else float(ref_min), None if ref_max is None else float(ref_max),
     )  # fmt: skip
 

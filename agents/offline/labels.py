@@ -42,8 +42,10 @@ from pathlib import Path
 import numpy as np
 
 from agents.offline.data import OfflineDataset
+from pbrl_gym._files import replaced
 from pbrl_gym.errors import ConfigError, FeedbackError
 from pbrl_gym.pairs import PairBatch
+from pbrl_gym.sampling import repeated_pairs
 from pbrl_gym.spaces import space_signature
 from pbrl_gym.store import PreferenceStore
 from pbrl_gym.teachers import Teacher
@@ -193,15 +195,29 @@ def scripted_pairs(
     segment_length: int = 100,
     seed: int = 0,
 ) -> LabelledPairs:
-    """Draw ``num_pairs`` uniform segment pairs and label them with ``teacher``.
+    """Draw ``num_pairs`` uniform segment pairs, no two alike and none of a segment with itself,
+    and label them with ``teacher``.
 
     Pairs the teacher skips (NaN) are dropped, so fewer than ``num_pairs`` may come back.
+
+    Raises:
+        ConfigError: ``num_pairs`` below 1, or more than the distinct pairs of the dataset's
+            segments.
     """
     if num_pairs < 1:
         raise ConfigError(f"scripted_pairs: num_pairs={num_pairs}; expected >= 1.")
     starts = segment_starts(dataset, segment_length)
+    possible = len(starts) * (len(starts) - 1) // 2
+    if num_pairs > possible:
+        raise ConfigError(
+            f"scripted_pairs: num_pairs={num_pairs}; expected at most {possible}, the distinct "
+            f"pairs of the dataset's {len(starts)} segments of {segment_length} steps (use "
+            "fewer pairs, or shorter segments)."
+        )
     rng = np.random.default_rng(seed)
     s0, s1 = rng.choice(starts, num_pairs), rng.choice(starts, num_pairs)
+    while (again := repeated_pairs(s0, s1)).any():  # draw those again
+        s0[again], s1[again] = rng.choice(starts, again.sum()), rng.choice(starts, again.sum())
     labels = np.asarray(teacher.label(query_batch(dataset, s0, s1, segment_length)), np.float64)
     keep = ~np.isnan(labels)
     return LabelledPairs(
@@ -220,6 +236,9 @@ class _ArrayUnpickler(pickle.Unpickler):
         ("numpy._core.multiarray", "scalar"),
         ("numpy", "ndarray"),
         ("numpy", "dtype"),
+        ("numpy.core.numeric", "_frombuffer"),  # arrays pickled with protocol 5
+        ("numpy._core.numeric", "_frombuffer"),
+        ("_codecs", "encode"),  # the bytes of arrays pickled with protocol 2
     }
 
     def find_class(self, module: str, name: str) -> type:
@@ -309,9 +328,10 @@ def load_pt_labels(
 
 
 def save_jsonl(pairs: LabelledPairs, path: str | os.PathLike[str]) -> None:
-    """Write one JSON object per pair (dataset id and size, ``T``, starts, label, teacher)."""
+    """Write one JSON object per pair (dataset id and size, ``T``, starts, label, teacher), as
+    a whole file (an interrupted write leaves the earlier file as it was)."""
     Path(path).parent.mkdir(parents=True, exist_ok=True)
-    with open(path, "w") as f:
+    with replaced(path) as tmp, open(tmp, "w", encoding="utf-8") as f:
         for a, b, y in zip(pairs.starts0, pairs.starts1, pairs.labels, strict=True):
             row = {
                 "dataset": pairs.dataset_id,

@@ -33,6 +33,7 @@ import os
 import time
 from dataclasses import asdict, replace
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
@@ -69,28 +70,49 @@ def reward_scale(dataset: OfflineDataset, rewards: np.ndarray) -> float:
     return float(dataset.episode_lengths.mean()) / span if span > 1e-8 else 1.0
 
 
+SCRIPTED_PAIRS = 100
+"""Scripted pairs drawn when ``feedback`` is None."""
+
+
 def _labels(
     dataset: OfflineDataset,
     labels: str | os.PathLike[str] | LabelledPairs,
-    feedback: int,
+    feedback: int | None,
     segment_length: int,
     teacher: Teacher | None,
     seed: int,
-) -> LabelledPairs:
+) -> tuple[LabelledPairs, int]:
+    """The labelled pairs to train on and how many the source held."""
     if isinstance(labels, LabelledPairs):
-        return labels
+        return labels, len(labels)
     if str(labels) == "scripted":
-        return scripted_pairs(
-            dataset, feedback, teacher or ScriptedTeacher(seed=seed), segment_length, seed
-        )
+        n = SCRIPTED_PAIRS if feedback is None else feedback
+        teacher = teacher or ScriptedTeacher(seed=seed)
+        pairs = scripted_pairs(dataset, n, teacher, segment_length, seed)
+        return pairs, len(pairs)
     pairs = load_labels(labels, dataset, segment_length)
-    if feedback and len(pairs) > feedback:  # the first `feedback` pairs of the file
+    held = len(pairs)
+    if feedback and held > feedback:  # the first `feedback` pairs of the file
         keep = slice(0, feedback)
         pairs = replace(
             pairs, starts0=pairs.starts0[keep], starts1=pairs.starts1[keep],
             labels=pairs.labels[keep],
         )  # fmt: skip
-    return pairs
+    return pairs, held
+
+
+def _check_labels_outside(labels: Any, outdir: Path, overwrite: bool) -> None:
+    """Refuse ``--overwrite`` of the folder that holds the labels file being read: the earlier
+    run's ``labels.jsonl`` would be removed with it."""
+    if not overwrite or isinstance(labels, LabelledPairs) or str(labels) == "scripted":
+        return
+    source, folder = Path(labels).resolve(), outdir.resolve()
+    if source == folder or folder in source.parents:
+        raise ConfigError(
+            f"train_offline labels={str(labels)!r} lies in out={str(outdir)!r}, whose earlier "
+            "run overwrite=True (--overwrite) would remove; copy the labels elsewhere first, "
+            "or write the new run to another folder."
+        )
 
 
 #: What a run writes into its ``out`` folder.
@@ -116,7 +138,7 @@ def train_offline(
     dataset: str | os.PathLike[str] | OfflineDataset,
     algo: str = "star",
     labels: str | os.PathLike[str] | LabelledPairs = "scripted",
-    feedback: int = 100,
+    feedback: int | None = None,
     steps: int = 100_000,
     seed: int = 0,
     out: str | os.PathLike[str] | None = None,
@@ -127,6 +149,8 @@ def train_offline(
     eval_episodes: int = 10,
     log_every: int = 1000,
     overwrite: bool = False,
+    device: str | torch.device = "cpu",
+    progress: Any = None,
 ) -> dict[str, float]:
     """Train one offline agent and evaluate it in the dataset's env on the true reward.
 
@@ -135,7 +159,8 @@ def train_offline(
         algo: One of :data:`ALGOS`.
         labels: ``"scripted"`` (``teacher`` on the dataset's rewards), a ``.jsonl`` export or a
             Preference Transformer label folder, or pairs. Used by ``"star"`` and ``"mr"``.
-        feedback: Scripted pairs to draw; for a file, the most pairs read from it (0: all).
+        feedback: Scripted pairs to draw (None: 100); for a file, the most pairs read from it
+            (None or 0: all; ``reward/pairs_held`` in the result says how many it holds).
         steps: Gradient steps of the agent.
         seed: Seed of labels, networks and batches; evaluation episodes use ``10_000 + i``.
         out: Folder for ``config.json``, ``metrics.jsonl``, ``prefs.sqlite``, ``labels.jsonl``,
@@ -148,7 +173,11 @@ def train_offline(
         eval_episodes: Evaluation episodes at the end.
         log_every: Steps between metric rows.
         overwrite: Replace an earlier run's files in ``out`` (otherwise a used folder is
-            refused, so that two runs' labels and metrics never mix).
+            refused, so that two runs' labels and metrics never mix); refused when ``labels``
+            is a file in ``out``.
+        device: Torch device of the agent's networks (the reward model trains on the CPU).
+        progress: Optional object with ``update(n)`` (e.g. a tqdm bar), advanced per agent
+            step.
 
     Returns:
         ``eval/return_true`` (mean), its std, ``eval/normalized_score`` when the dataset has
@@ -172,11 +201,16 @@ def train_offline(
     summary: dict[str, float] = {}
     rewards = ds.rewards
     outdir = Path(out) if out is not None else None
+    rcfg = reward_config or PreferenceConfig()
+    pairs = None
+    if algo in _PREFERENCE_ALGOS:  # read (or drawn) before an earlier run is removed
+        if outdir is not None:
+            _check_labels_outside(labels, outdir, overwrite)
+        pairs, held = _labels(ds, labels, feedback, segment_length, teacher, seed)
+        summary["reward/pairs_held"] = float(held)
     if outdir is not None:
         _prepare_out(outdir, overwrite)
-    rcfg = reward_config or PreferenceConfig()
-    if algo in _PREFERENCE_ALGOS:
-        pairs = _labels(ds, labels, feedback, segment_length, teacher, seed)
+    if pairs is not None:
         if algo == "mr":
             rcfg = replace(rcfg, margin=0.0)
         if outdir is not None:
@@ -194,13 +228,15 @@ def train_offline(
         if len(true_ret) > 1:
             summary["reward/episode_return_corr"] = float(np.corrcoef(true_ret, learned_ret)[0, 1])
     scale = reward_scale(ds, rewards) if ALGOS[algo] != "bc" else 1.0
-    agent = OfflineAgent(ds, ALGOS[algo], cfg, rewards * scale, seed=seed)
+    agent = OfflineAgent(ds, ALGOS[algo], cfg, rewards * scale, seed=seed, device=device)
     log = open(outdir / "metrics.jsonl", "w") if outdir is not None else None
     t3 = time.perf_counter()
     for step in range(1, steps + 1):
         info = agent.update()
         if log is not None and (step % log_every == 0 or step == steps):
             log.write(json.dumps({"step": step, **info}) + "\n")
+        if progress is not None:
+            progress.update(1)
     if log is not None:
         log.close()
     summary["time/agent_s"] = time.perf_counter() - t3
@@ -220,7 +256,9 @@ def train_offline(
         config = {
             "dataset": ds.dataset_id, "algo": algo, "labels": str(labels)
             if not isinstance(labels, LabelledPairs) else "pairs", "feedback": feedback,
-            "steps": steps, "seed": seed, "segment_length": segment_length,
+            "pairs": None if pairs is None else len(pairs),
+            "steps": steps, "seed": seed,
+            "segment_length": segment_length if pairs is None else pairs.segment_length,
             "reward_config": asdict(rcfg),  # as the reward model was trained (mr: margin 0)
             "agent_config": cfg.to_dict(), "reward_scale": scale,
         }  # fmt: skip

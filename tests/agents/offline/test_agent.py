@@ -48,6 +48,12 @@ def test_saved_policy_acts_like_the_agent(ds, tmp_path):
         np.testing.assert_allclose(
             back.predict(ds.observations[i]), agent.predict(ds.observations[i])
         )
+    import agents
+    from agents.registry import CheckpointError
+
+    with pytest.raises(CheckpointError, match=r"the checkpoint of an offline agent \(offline-star"
+                                              r".*OfflineAgent.load_policy\(path\)"):  # fmt: skip
+        agents.load(tmp_path / "c.pt")  # as pbrl-gym collect would
 
 
 def test_unknown_kind_and_unbounded_actions_are_refused(ds):

@@ -52,11 +52,33 @@ def test_scripted_rational_teacher_prefers_higher_dataset_return(ds):
     np.testing.assert_array_equal(again.starts0, pairs.starts0)
 
 
-def _write_pt(folder, first, second, labels, name="num3_q100"):
+def test_scripted_pairs_are_distinct_and_never_of_a_segment_with_itself(ds):
+    pairs = scripted_pairs(ds, 15, ScriptedTeacher(), segment_length=200, seed=0)
+    # 200-step segments: one per episode, 6 segments, 15 distinct pairs, all of them drawn
+    keys = {
+        tuple(sorted(p)) for p in zip(pairs.starts0.tolist(), pairs.starts1.tolist(), strict=True)
+    }
+    assert len(keys) == 15 and (pairs.starts0 != pairs.starts1).all()
+    with pytest.raises(
+        ConfigError,
+        match=r"num_pairs=16; expected at most 15, the distinct "
+        r"pairs of the dataset's 6 segments of 200 steps",
+    ):
+        scripted_pairs(ds, 16, ScriptedTeacher(), segment_length=200, seed=0)
+
+
+def _write_pt(folder, first, second, labels, name="num3_q100", protocol=None):
     folder.mkdir(parents=True, exist_ok=True)
-    (folder / f"indices_{name}").write_bytes(pickle.dumps(np.asarray(first, np.int32)))
-    (folder / f"indices_2_{name}").write_bytes(pickle.dumps(np.asarray(second, np.int32)))
-    (folder / "label_human").write_bytes(pickle.dumps(list(labels)))
+    dump = lambda x: pickle.dumps(x, protocol=protocol)  # noqa: E731
+    (folder / f"indices_{name}").write_bytes(dump(np.asarray(first, np.int32)))
+    (folder / f"indices_2_{name}").write_bytes(dump(np.asarray(second, np.int32)))
+    (folder / "label_human").write_bytes(dump(list(labels)))
+
+
+@pytest.mark.parametrize("protocol", [2, 3, 4, 5])
+def test_pt_files_of_every_pickle_protocol_are_read(ds, tmp_path, protocol):
+    _write_pt(tmp_path / "pt", [0, 250], [300, 700], [1, 0], name="num2_q100", protocol=protocol)
+    assert load_pt_labels(tmp_path / "pt", ds, 100).labels.tolist() == [1.0, 0.0]
 
 
 def test_pt_label_import_maps_labels_and_reads_the_last_ones(ds, tmp_path):

@@ -48,19 +48,57 @@ def test_train_offline_writes_labels_store_and_evaluation(pendulum_id, tmp_path)
         train_offline(pendulum_id, **{**again, "out": tmp_path / "afile"})
 
 
-def test_file_labels_are_read_and_limited_by_feedback(pendulum_id, tmp_path):
+def test_file_labels_are_read_whole_or_limited_by_feedback(pendulum_id, tmp_path):
     kwargs = {"agent_config": TINY, "reward_config": RTINY, "eval_episodes": 0}
     train_offline(pendulum_id, algo="mr", feedback=10, steps=1, segment_length=50,
                   out=tmp_path / "a", **kwargs)  # fmt: skip
-    out = train_offline(pendulum_id, algo="mr", labels=tmp_path / "a" / "labels.jsonl",
-                        feedback=6, steps=1, **kwargs)  # fmt: skip
-    assert out["reward/pairs"] == 6.0
+    labels = tmp_path / "a" / "labels.jsonl"
+    out = train_offline(pendulum_id, algo="mr", labels=labels, feedback=6, steps=1, **kwargs)
+    assert (out["reward/pairs"], out["reward/pairs_held"]) == (6.0, 10.0)
+    # By default every pair of the file; the run records the file's segment length (50), not
+    # the default 100 it never used.
+    out = train_offline(pendulum_id, algo="mr", labels=labels, steps=1, out=tmp_path / "b",
+                        **kwargs)  # fmt: skip
+    assert out["reward/pairs"] == 10.0
+    config = json.loads((tmp_path / "b" / "config.json").read_text())
+    assert (config["segment_length"], config["pairs"]) == (50, 10)
+
+
+def test_overwrite_never_removes_the_labels_it_reads_or_a_users_files(pendulum_id, tmp_path):
+    kwargs = {"agent_config": TINY, "reward_config": RTINY, "eval_episodes": 0, "steps": 1}
+    train_offline(pendulum_id, algo="star", feedback=8, segment_length=50, out=tmp_path / "a",
+                  **kwargs)  # fmt: skip
+    labels = tmp_path / "a" / "labels.jsonl"
+    (tmp_path / "a" / "labels.jsonl.human").write_text(labels.read_text())  # the user's copy
+    before = labels.read_text()
+    with pytest.raises(
+        ConfigError,
+        match=r"labels='.*labels.jsonl' lies in out='.*a', whose "
+        r"earlier run overwrite=True .* would remove",
+    ):
+        train_offline(pendulum_id, algo="star", labels=labels, out=tmp_path / "a",
+                      overwrite=True, **kwargs)  # fmt: skip
+    assert labels.read_text() == before
+    train_offline(pendulum_id, algo="star", feedback=4, segment_length=50, out=tmp_path / "a",
+                  overwrite=True, **kwargs)  # fmt: skip
+    assert (tmp_path / "a" / "labels.jsonl.human").read_text() == before  # left alone
 
 
 def test_true_reward_algos_need_no_labels(pendulum_id):
     for algo in ("iql", "td3bc", "bc"):
-        out = train_offline(pendulum_id, algo=algo, steps=2, agent_config=TINY, eval_episodes=1)
+        bar = _Bar()
+        out = train_offline(pendulum_id, algo=algo, steps=2, agent_config=TINY, eval_episodes=1,
+                            progress=bar)  # fmt: skip
         assert "reward/pairs" not in out and np.isfinite(out["eval/return_true"])
+        assert bar.steps == [1, 1]  # the progress bar advances once per agent step
+
+
+class _Bar:
+    def __init__(self) -> None:
+        self.steps: list[int] = []
+
+    def update(self, n: int) -> None:
+        self.steps.append(n)
 
 
 def test_unknown_algo_is_refused(pendulum_id):

@@ -139,7 +139,8 @@ def collect_policy(
     rng = np.random.default_rng(seed)
     buffers = [episode_buffer(policy, env, noise, rng, seed + i, i) for i in range(episodes)]
     return minari.create_dataset_from_buffers(
-        dataset_id, buffers, env=env.spec, eval_env=env.spec, algorithm_name=algorithm_name or "pbrl-gym collect",
+        dataset_id, buffers, env=env.spec, eval_env=env.spec,
+        algorithm_name=algorithm_name or "pbrl-gym collect",
         author="pbrl-gym", author_email="none", code_permalink="none",
         description=description or f"{episodes} episodes, action noise {noise}",
         ref_min_score=ref_min_score, ref_max_score=ref_max_score,

@@ -150,7 +150,6 @@ def reward_config(args: argparse.Namespace) -> PreferenceConfig | None:
 
 def run_train(args: argparse.Namespace) -> int:
     """Run ``train-offline`` with parsed ``args``; prints the final evaluation."""
-
     values = {f.name: getattr(args, f.name) for f, _ in _config_fields(OfflineConfig)}
     star = dataclasses.replace(STARConfig(), **{n: getattr(args, n) for n in _STAR_FIELDS})
     cfg = OfflineConfig(star=star, **values)

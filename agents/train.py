@@ -116,17 +116,21 @@ class _RunLogger:
         self.file.close()
 
 
-def _evaluate(agent: Any, env: gym.Env, episodes: int, step: int, log: _RunLogger) -> dict:
+def _evaluate(
+    agent: Any, env: gym.Env, episodes: int, step: int, log: _RunLogger, span: int
+) -> dict:
+    """Evaluate, log, and record traces and a video that fill at most ``span`` steps of the
+    recording's step timeline (the interval to the next evaluation)."""
     if hasattr(env, "arm"):  # an EpisodeTape: a short video of the first episode
         env.arm()
     res = evaluate(agent, env, episodes=episodes, seed=10_000 + step)
     summary = res.summary()
     log("eval", step, summary)
     if log.rerun is not None:
-        log.rerun.log_reward_traces(step, res.rewards_learned, res.rewards_true)
+        log.rerun.log_reward_traces(step, res.rewards_learned, res.rewards_true, span=span)
         frames = env.frames() if hasattr(env, "frames") else None
         if frames is not None:
-            log.rerun.log_episode_frames(step, frames, env.every)
+            log.rerun.log_episode_frames(step, frames, env.every, span=span)
     return summary
 
 
@@ -138,8 +142,11 @@ def _save_checkpoint(agent: Any, out: str, log: _RunLogger) -> None:
     agent.save(os.path.join(out, "checkpoint.pt"))
     log.file.flush()
     mark = os.path.join(out, CHECKPOINT_MARK)
+    state = {"num_steps": int(agent.num_steps), "metrics_bytes": log.file.tell()}
+    if log.rerun is not None:  # a resumed recording continues the eval_step timeline here
+        state["eval_offset"] = log.rerun.eval_offset
     with replaced(mark) as tmp, open(tmp, "w", encoding="utf-8") as f:  # as checkpoint.pt is
-        json.dump({"num_steps": int(agent.num_steps), "metrics_bytes": log.file.tell()}, f)
+        json.dump(state, f)
 
 
 def _save_snapshot(agent: Any, out: str) -> None:
@@ -151,20 +158,39 @@ def _save_snapshot(agent: Any, out: str) -> None:
     torch.save(snapshot, os.path.join(out, "snapshots", f"actor_{agent.num_steps:07d}.pt"))
 
 
-def _drop_rows_after_checkpoint(out: str, num_steps: int) -> None:
-    """Cut ``metrics.jsonl`` back to its length when the checkpoint of step ``num_steps`` was
-    saved: a run killed later had logged rows past it, which the resumed run logs again."""
-    mark_path, metrics = os.path.join(out, CHECKPOINT_MARK), os.path.join(out, "metrics.jsonl")
-    if not (os.path.exists(mark_path) and os.path.exists(metrics)):
-        return
+def _recording_env_kwargs(probe: gym.Env, env_kwargs: dict[str, Any]) -> dict[str, Any]:
+    """The evaluation env's ``gym.make`` keyword arguments when the run is recorded: an env the
+    recording cannot replay from states (classic control) renders its frames, where it can."""
+    from pbrl_gym.human.replay import restores_state
+
+    modes = (probe.metadata or {}).get("render_modes", ())
+    if restores_state(probe) or "render_mode" in env_kwargs or "rgb_array" not in modes:
+        return env_kwargs
+    return {**env_kwargs, "render_mode": "rgb_array"}
+
+
+def _checkpoint_mark(out: str) -> dict[str, Any]:
+    """What :func:`_save_checkpoint` recorded beside the checkpoint; ``{}`` without the file."""
+    mark_path = os.path.join(out, CHECKPOINT_MARK)
+    if not os.path.exists(mark_path):
+        return {}
     try:
         with open(mark_path, encoding="utf-8") as f:
-            mark = dict(json.load(f))
+            return dict(json.load(f))
     except (ValueError, TypeError) as exc:
         raise ConfigError(
             f"--resume {out!r}: {CHECKPOINT_MARK} is damaged ({exc}); it is rewritten at every "
             "checkpoint, so delete it to resume without trimming metrics.jsonl."
         ) from None
+
+
+def _drop_rows_after_checkpoint(out: str, num_steps: int) -> None:
+    """Cut ``metrics.jsonl`` back to its length when the checkpoint of step ``num_steps`` was
+    saved: a run killed later had logged rows past it, which the resumed run logs again."""
+    metrics = os.path.join(out, "metrics.jsonl")
+    mark = _checkpoint_mark(out)
+    if not (mark and os.path.exists(metrics)):
+        return
     size = os.path.getsize(metrics)
     if mark.get("num_steps") != num_steps or size <= mark.get("metrics_bytes", size):
         return
@@ -178,7 +204,7 @@ def _prepare_fresh_run(out: str, overwrite: bool) -> None:
     """Refuse a fresh run into a folder holding an earlier run unless ``overwrite``; with it,
     remove the earlier run's files (mixing two runs' metrics, or keeping a checkpoint that does
     not match the new config.json, would mislead)."""
-    names = list(RUN_FILES) + list(WEB_FILES)
+    names = list(RUN_FILES) + list(WEB_FILES) + ["train.rrd"]
     names += [n for n in os.listdir(out) if n.startswith("train-resume-") and n.endswith(".rrd")]
 
     def refusal(stale: list[str]) -> str:
@@ -289,6 +315,7 @@ def train(spec: TrainSpec, resume: str | None = None, overwrite: bool = False) -
         from agents.web_teacher import web_env_kwargs
 
         train_kwargs = web_env_kwargs(probe, env_kwargs)
+    eval_kwargs = _recording_env_kwargs(probe, env_kwargs) if spec.rerun else env_kwargs
     probe.close()
     pref = preference_config(spec)
     env_spec = {
@@ -298,7 +325,7 @@ def train(spec: TrainSpec, resume: str | None = None, overwrite: bool = False) -
     if train_kwargs:
         env_spec["env_kwargs"] = train_kwargs
     env = make_env(**env_spec)
-    eval_env = make_base_env(spec.env, env_kwargs)
+    eval_env = make_base_env(spec.env, eval_kwargs)
     if spec.rerun:
         from pbrl_gym.human.replay import EpisodeTape
 
@@ -320,7 +347,8 @@ def train(spec: TrainSpec, resume: str | None = None, overwrite: bool = False) -
     if spec.rerun:
         from pbrl_gym.viz import RerunLogger
 
-        rerun = RerunLogger(os.path.join(out, rrd), recording_id=recording_id)
+        offset = _checkpoint_mark(out).get("eval_offset", 0) if resume is not None else 0
+        rerun = RerunLogger(os.path.join(out, rrd), recording_id=recording_id, eval_offset=offset)
         recording_id = rerun.recording_id
     meta = {
         "format": SPEC_FORMAT, "spec": dataclasses.asdict(spec), "algo": name,
@@ -357,7 +385,7 @@ def train(spec: TrainSpec, resume: str | None = None, overwrite: bool = False) -
             if snap is not None and agent.num_steps % snap == 0:
                 _save_snapshot(agent, out)
             if agent.num_steps < spec.steps and agent.num_steps % every == 0:
-                _evaluate(agent, eval_env, 1, agent.num_steps, log)
+                _evaluate(agent, eval_env, 1, agent.num_steps, log, every)
                 _save_checkpoint(agent, out, log)
     except KeyboardInterrupt:
         _save_checkpoint(agent, out, log)
@@ -369,7 +397,7 @@ def train(spec: TrainSpec, resume: str | None = None, overwrite: bool = False) -
     finally:
         if bar is not None:
             bar.close()
-    summary = _evaluate(agent, eval_env, spec.eval_episodes, agent.num_steps, log)
+    summary = _evaluate(agent, eval_env, spec.eval_episodes, agent.num_steps, log, every)
     summary.update(steps=float(agent.num_steps))
     pref_env = getattr(agent, "pref_env", None)
     if pref_env is not None:

@@ -8,7 +8,8 @@ Entity paths (stable, so saved blueprints keep working):
   ``episode/success`` where defined): per training episode, on the ``step`` timeline.
 * ``q/estimate`` and ``q/true_discounted`` (and ``q/learned_discounted``): the critic's
   ``Q_theta(s, pi(s))`` averaged over sampled evaluation states, against the discounted return
-  actually obtained from them (Figure 5b), on the ``step`` timeline.
+  actually obtained from them (Figure 5b), on the ``step`` timeline; ``q/reference`` is the one
+  in the critic's units (the learned return for a learned-reward agent, else the true one).
 * ``reward_model/accuracy``, ``reward_model/loss``, ``feedback/labels``: per reward update.
 * ``train/<name>``: averaged update statistics; ``eval/<name>``: evaluation summaries.
 * ``eval/video``: frames of the first episode of each evaluation (every ``k``-th step), and
@@ -19,12 +20,14 @@ The recording carries a blueprint (:func:`default_blueprint`) that opens on the 
 timeline with the paper's pictures: learned and true reward of the evaluation episodes on one
 plot (Figure 4), true vs learned episode returns, the critic's estimate vs the true discounted
 return (Figure 5b), reward-model accuracy, labels used, the evaluation video and the queried
-pairs. Evaluation traces are placed on the ``step`` timeline from the step the evaluation ran
-at (its ``i``-th env step at ``step + i``) and also on ``eval_step`` (evaluations back to back).
+pairs. Evaluation traces and frames are placed on ``eval_step`` (evaluations back to back, continued
+by a resumed run) and on the ``step`` timeline from the step the evaluation ran
+at (its ``i``-th env step at ``step + i``), there cut at ``span`` steps, the interval to the
+next evaluation, so that two evaluations never overlap.
 
 Only per-event data is logged during training (episodes, feedback rounds, periodic update
-averages), so recording costs far less than a percent of training time; per-step traces are
-sent in one columnar batch per evaluation.
+averages), and per-step traces are sent in one columnar batch per evaluation; the measured
+cost is in ``docs/results.md`` ("What a Rerun recording costs a run").
 
 Example:
     >>> import tempfile, os
@@ -85,8 +88,8 @@ def default_blueprint() -> Any:
             contents=["/episode/return_true", "/episode/return_learned"],
         ),
         rrb.TimeSeriesView(
-            name="Q estimate vs true discounted return (Fig. 5b)",
-            contents=["/q/estimate", "/q/true_discounted"],
+            name="Q estimate vs discounted return, in the critic's units (Fig. 5b)",
+            contents=["/q/estimate", "/q/reference"],
         ),
         rrb.Horizontal(
             rrb.TimeSeriesView(name="Reward-model accuracy", contents=["/reward_model/accuracy"]),
@@ -114,6 +117,8 @@ class RerunLogger:
         recording_id: Optional recording id (a resumed run passes the original one so the
             viewer merges both files into one recording).
         timeline: Name of the training-step timeline.
+        eval_offset: First free index of the ``eval_step`` timeline (a resumed run passes
+            :attr:`eval_offset` as it was at the checkpoint).
     """
 
     def __init__(
@@ -122,6 +127,7 @@ class RerunLogger:
         application_id: str = "pbrl-gym",
         recording_id: str | None = None,
         timeline: str = "step",
+        eval_offset: int = 0,
     ) -> None:
         import rerun as rr
 
@@ -133,12 +139,18 @@ class RerunLogger:
         self.path, self.timeline = path, timeline
         self.rec = rr.RecordingStream(application_id, recording_id=recording_id)
         self.rec.save(path, default_blueprint=default_blueprint())
-        self._eval_offset = 0  # next free index on the eval_step timeline
+        self._eval_offset = int(eval_offset)  # next free index on the eval_step timeline
+        self._eval_start = self._eval_offset  # where the last evaluation's traces start
         self._closed = False
 
     @property
     def recording_id(self) -> str:
         return str(self.rec.get_recording_id())
+
+    @property
+    def eval_offset(self) -> int:
+        """The next free index of the ``eval_step`` timeline."""
+        return self._eval_offset
 
     def log_scalars(self, step: int, values: Mapping[str, float]) -> None:
         """Log ``{entity_path: value}`` at ``step`` of the training timeline."""
@@ -156,6 +168,10 @@ class RerunLogger:
         for k, v in info.items():
             if isinstance(v, int | float | np.floating | np.integer):
                 values[paths.get(k, k if "/" in k else f"{event}/{k}")] = float(v)
+        if event == "eval" and "q/estimate" in info:  # the return in the critic's units
+            ref = info.get("q/learned_discounted", info.get("q/true_discounted"))
+            if ref is not None:
+                values["q/reference"] = float(ref)
         self.log_scalars(step, values)
 
     def log_reward_traces(
@@ -163,6 +179,7 @@ class RerunLogger:
         step: int,
         rewards_learned: Sequence[Sequence[float]],
         rewards_true: Sequence[Sequence[float]],
+        span: int | None = None,
     ) -> None:
         """Per-step learned and true rewards of evaluation episodes (Figure 4).
 
@@ -170,6 +187,8 @@ class RerunLogger:
             step: Training step the evaluation was run at (logged as ``eval/at_step``).
             rewards_learned: One ``(T_i,)`` array per episode.
             rewards_true: Same shapes.
+            span: Steps of the ``step`` timeline the traces may fill (the interval to the next
+                evaluation); the rest is on ``eval_step`` only. None: no limit.
         """
         rr = self._rr
         learned = np.concatenate([np.asarray(r, np.float64) for r in rewards_learned])
@@ -179,31 +198,46 @@ class RerunLogger:
                 f"log_reward_traces: learned {learned.shape} and true {true.shape} rewards "
                 "must have the same length."
             )
-        idx = np.arange(self._eval_offset, self._eval_offset + len(true))
-        self._eval_offset += len(true)
-        time_col = [
-            rr.TimeColumn("eval_step", sequence=idx),
-            rr.TimeColumn(self.timeline, sequence=int(step) + np.arange(len(true))),
-        ]
-        at = np.full(len(true), float(step))
-        self.rec.send_columns("reward/true", time_col, rr.Scalars.columns(scalars=true))
-        if np.isfinite(learned).all():
-            self.rec.send_columns("reward/learned", time_col, rr.Scalars.columns(scalars=learned))
-        self.rec.send_columns("eval/at_step", time_col, rr.Scalars.columns(scalars=at))
+        n = len(true)
+        idx = np.arange(self._eval_offset, self._eval_offset + n)
+        self._eval_start, self._eval_offset = self._eval_offset, self._eval_offset + n
+        k = n if span is None else max(0, min(n, int(span)))
+        at = np.full(n, float(step))
+        for part in (slice(0, k), slice(k, n)):
+            if part.stop <= part.start:
+                continue
+            cols = [rr.TimeColumn("eval_step", sequence=idx[part])]
+            if part.start == 0:  # the first `span` steps are on the step timeline too
+                cols.append(rr.TimeColumn(self.timeline, sequence=int(step) + np.arange(k)))
+            self.rec.send_columns("reward/true", cols, rr.Scalars.columns(scalars=true[part]))
+            if np.isfinite(learned).all():
+                self.rec.send_columns("reward/learned", cols,
+                                      rr.Scalars.columns(scalars=learned[part]))  # fmt: skip
+            self.rec.send_columns("eval/at_step", cols, rr.Scalars.columns(scalars=at[part]))
 
-    def log_episode_frames(self, step: int, frames: np.ndarray, every: int = 1) -> None:
-        """Frames of an evaluation episode as JPEG images on ``eval/video``.
+    def log_episode_frames(
+        self, step: int, frames: np.ndarray, every: int = 1, span: int | None = None
+    ) -> None:
+        """Frames of the last evaluation's first episode (logged after its
+        :meth:`log_reward_traces`) as JPEG images on ``eval/video``.
 
         Args:
             step: Training step the evaluation ran at; frame ``j`` is placed at
-                ``step + j * every``.
+                ``step + j * every``, and beside the episode's rewards on ``eval_step``.
             frames: ``(F, H, W, 3)`` uint8.
             every: Env steps between two frames.
+            span: As in :meth:`log_reward_traces`: later frames are on ``eval_step`` only.
         """
         rr, rec = self._rr, self.rec
         for j, frame in enumerate(np.asarray(frames, np.uint8)):
-            rec.set_time(self.timeline, sequence=int(step) + j * int(every))
+            t = j * int(every)
+            rec.set_time("eval_step", sequence=self._eval_start + t)
+            if span is None or t < span:
+                rec.set_time(self.timeline, sequence=int(step) + t)
+            else:
+                rec.disable_timeline(self.timeline)
             rec.log("eval/video", rr.Image(frame).compress(jpeg_quality=80))
+        rec.disable_timeline("eval_step")  # later events belong to the step timeline only
 
     def log_feedback_pairs(
         self,

@@ -8,24 +8,7 @@ import pytest
 import torch
 
 from pbrl_gym.cli import main
-
-
-def read_rrd(path) -> dict[str, list[float]]:
-    """Entity path -> all scalar values logged to it."""
-    import warnings
-
-    from rerun.chunk import RrdReader
-
-    out: dict[str, list[float]] = {}
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        for chunk in RrdReader(str(path)).stream():
-            rb = chunk.to_record_batch()
-            if chunk.entity_path.startswith("/__") or "Scalars:scalars" not in rb.schema.names:
-                continue
-            vals = [v[0] for v in rb.column("Scalars:scalars").to_pylist()]
-            out.setdefault(chunk.entity_path.lstrip("/"), []).extend(vals)
-    return out
+from tests.rrd_reading import read_rrd, rrd_times
 
 
 @pytest.fixture(autouse=True, scope="module")
@@ -73,6 +56,7 @@ def test_train_writes_all_outputs_and_resumes(tmp_path, capsys):
     summary = json.loads((out / "eval.json").read_text())
     assert summary["steps"] == 400 and summary["queries"] == 20  # budget not spent twice
     assert (out / "train-resume-1.rrd").exists()
+    assert "eval/video" in rrd_times(out / "train.rrd")  # Pendulum renders its frames
 
 
 def test_resume_drops_the_rows_a_killed_run_logged_after_its_checkpoint(tmp_path, capsys):
@@ -80,7 +64,8 @@ def test_resume_drops_the_rows_a_killed_run_logged_after_its_checkpoint(tmp_path
     assert main(["train", "--env", "Pendulum-v1", "--steps", "300", "--out", str(out), *TINY]) == 0
     saved = (out / "metrics.jsonl").read_text()
     mark = json.loads((out / "checkpoint.json").read_text())
-    assert mark == {"num_steps": 300, "metrics_bytes": len(saved.encode())}
+    assert mark == {"num_steps": 300, "metrics_bytes": len(saved.encode()),
+                    "eval_offset": 2000}  # 10 evaluations of one 200-step episode  # fmt: skip
     # A process killed after its last checkpoint: rows past it are in the file, not in the
     # checkpoint, and the resumed run logs those steps again.
     stale = {"event": "episode", "step": 350, "time": 1.0, "return_true": -1.0}
@@ -96,6 +81,8 @@ def test_resume_drops_the_rows_a_killed_run_logged_after_its_checkpoint(tmp_path
     rows = [json.loads(line) for line in text.splitlines()]
     assert max(r["step"] for r in rows) == 400
     assert json.loads((out / "checkpoint.json").read_text())["num_steps"] == 400
+    first = rrd_times(out / "train-resume-1.rrd")["reward/true"][0]
+    assert first[1] == 2000  # the recording's eval_step goes on where the checkpoint left it
 
 
 def test_fresh_run_into_a_used_folder_is_refused_unless_overwrite(tmp_path, capsys):
@@ -119,6 +106,9 @@ def test_fresh_run_into_a_used_folder_is_refused_unless_overwrite(tmp_path, caps
     assert evaluation["steps"] == 200
     assert 100 < evaluation["peak_rss_mb"] < 64_000  # this process's peak, in MB
     assert not (out / "train-resume-1.rrd").exists()
+    # without a recording of its own, the new run leaves none of the earlier run's behind
+    assert main([*args, "--steps", "200", "--seed", "2", "--overwrite", "--no-rerun"]) == 0
+    assert not (out / "train.rrd").exists()
 
 
 def test_train_sac_true_and_errors(tmp_path, capsys):

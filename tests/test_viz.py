@@ -7,24 +7,7 @@ import pytest
 
 from pbrl_gym.errors import ConfigError
 from pbrl_gym.viz import RerunLogger
-
-
-def read_rrd(path) -> dict[str, list[float]]:
-    """Entity path -> all scalar values logged to it."""
-    from rerun.chunk import RrdReader
-
-    out: dict[str, list[float]] = {}
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        for chunk in RrdReader(str(path)).stream():
-            if chunk.entity_path.startswith("/__"):
-                continue
-            rb = chunk.to_record_batch()
-            if "Scalars:scalars" not in rb.schema.names:
-                continue
-            vals = [v[0] for v in rb.column("Scalars:scalars").to_pylist()]
-            out.setdefault(chunk.entity_path.lstrip("/"), []).extend(vals)
-    return out
+from tests.rrd_reading import read_rrd, rrd_times
 
 
 def test_logger_writes_documented_entity_paths(tmp_path):
@@ -86,3 +69,21 @@ def test_recording_carries_the_blueprint_frames_and_feedback_pairs(tmp_path):
         and "| 00000001 | 2.00 | 0.50 | first |" in texts[0]
         and "web:ana" in texts[0]
     )
+
+
+def test_evaluations_fill_their_span_of_the_step_timeline_and_continue_eval_step(tmp_path):
+    path = tmp_path / "run.rrd"
+    with RerunLogger(path, eval_offset=7) as log:  # as a resumed run at its checkpoint
+        log.log_reward_traces(100, [np.arange(5.0)], [np.arange(5.0)], span=3)
+        log.log_episode_frames(100, np.zeros((3, 8, 8, 3), np.uint8), every=2, span=3)
+        log("eval", 100, {"q/estimate": 1.0, "q/true_discounted": -50.0,
+                          "q/learned_discounted": 2.0})  # fmt: skip
+        assert log.eval_offset == 12
+    times = rrd_times(path)
+    # the first 3 steps on both timelines, the last 2 on eval_step only: no overlap with the
+    # next evaluation, 3 steps later
+    assert times["reward/true"] == [(100, 7), (101, 8), (102, 9), (None, 10), (None, 11)]
+    assert times["eval/video"] == [(100, 7), (102, 9), (None, 11)]
+    assert times["q/estimate"] == [(100, None)]  # eval_step does not stick to later events
+    data = read_rrd(path)
+    assert data["q/reference"] == [2.0]  # the learned return: the critic's units

@@ -161,12 +161,11 @@ def _save_snapshot(agent: Any, out: str) -> None:
 def _recording_env_kwargs(probe: gym.Env, env_kwargs: dict[str, Any]) -> dict[str, Any]:
     """The evaluation env's ``gym.make`` keyword arguments when the run is recorded: an env the
     recording cannot replay from states (classic control) renders its frames, where it can."""
-    from pbrl_gym.human.replay import restores_state
+    from agents.web_teacher import web_env_kwargs
 
-    modes = (probe.metadata or {}).get("render_modes", ())
-    if restores_state(probe) or "render_mode" in env_kwargs or "rgb_array" not in modes:
+    if "rgb_array" not in (probe.metadata or {}).get("render_modes", ()):
         return env_kwargs
-    return {**env_kwargs, "render_mode": "rgb_array"}
+    return web_env_kwargs(probe, env_kwargs)  # the labelling page's rule
 
 
 def _checkpoint_mark(out: str) -> dict[str, Any]:

@@ -109,12 +109,11 @@ def _dry_run(spec: object, out: str) -> int:
     from pbrl_gym.sweep.plan import plan_changed, plan_trials, trial_status
 
     trials = plan_trials(spec, out)  # type: ignore[arg-type]
-    for t in trials:
-        status = "changed" if plan_changed(t) else trial_status(t)
-        print(f"{t.trial_id}  {status}  pbrl-gym {shlex.join(t.argv())}")
     counts = {s: 0 for s in ("new", "resumable", "done", "changed")}
     for t in trials:
-        counts["changed" if plan_changed(t) else trial_status(t)] += 1
+        status = "changed" if plan_changed(t) else trial_status(t)
+        counts[status] += 1
+        print(f"{t.trial_id}  {status}  pbrl-gym {shlex.join(t.argv())}")
     summary = ", ".join(f"{n} {s}" for s, n in counts.items() if n)
     print(f"{len(trials)} trials ({summary}); --dry-run: nothing was run or written")
     return 2 if counts["changed"] else 0

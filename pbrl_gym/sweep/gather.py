@@ -24,7 +24,7 @@ from pbrl_gym.errors import ConfigError
 from pbrl_gym.sweep.plan import last_exit
 from pbrl_gym.sweep.recorded import COLUMNS, load_recorded
 
-__all__ = ["Survey", "gather", "suite_of", "survey"]
+__all__ = ["Survey", "gather", "gather_surveyed", "suite_of", "survey"]
 
 
 def suite_of(env: str) -> str:
@@ -150,9 +150,16 @@ def gather(sweep_dir: str, recorded: str | os.PathLike[str] | None = None) -> An
     Raises:
         ConfigError: If neither ``sweep_dir`` nor ``recorded`` holds a trial.
     """
+    return gather_surveyed(sweep_dir, survey(sweep_dir), recorded)
+
+
+def gather_surveyed(
+    sweep_dir: str, found: Survey, recorded: str | os.PathLike[str] | None = None
+) -> Any:
+    """:func:`gather` of the folders ``found`` (``survey(sweep_dir)``, made once by a caller
+    that also reports on it)."""
     import pandas as pd
 
-    found = survey(sweep_dir)
     rows = []
     for root in found.folders:
         finished = _trial_id(sweep_dir, root) not in found.failed

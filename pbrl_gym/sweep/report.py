@@ -29,7 +29,7 @@ from typing import Any
 import numpy as np
 
 from pbrl_gym.errors import ConfigError
-from pbrl_gym.sweep.gather import gather, suite_of, survey
+from pbrl_gym.sweep.gather import Survey, gather, gather_surveyed, suite_of, survey
 
 __all__ = [
     "aggregate",
@@ -217,10 +217,10 @@ def _markdown(per_task: Any, scores: list[dict], prob: list[dict], notes: list[s
     return "\n".join(lines) + "\n"
 
 
-def _folder_notes(sweep_dir: str, table: Any) -> list[str]:
+def _folder_notes(found: Survey, table: Any) -> list[str]:
     """Notes on the trial folders: left out of the plan, failed after their evaluation, and
     planned trials without a final evaluation."""
-    found, notes = survey(sweep_dir), []
+    notes = []
     if found.not_planned:
         notes.append(f"{len(found.not_planned)} trial folders are not in this sweep's plan "
                      f"(sweep.json) and are left out: {', '.join(found.not_planned)}")  # fmt: skip
@@ -301,7 +301,8 @@ def report(
         if os.path.exists(plan):
             with open(plan, encoding="utf-8") as f:
                 baseline = json.load(f).get("baseline")
-    table = gather(sweep_dir, recorded)
+    found = survey(sweep_dir)
+    table = gather_surveyed(sweep_dir, found, recorded)
     _check_methods(table, explicit, pairs)
     out = os.path.join(sweep_dir, "report")
     os.makedirs(out, exist_ok=True)
@@ -312,7 +313,7 @@ def report(
         table.to_parquet(files[-1], index=False)
     final, notes = normalise(table[table["final"]], baseline)
     final.to_csv(os.path.join(out, "final.csv"), index=False)
-    notes = _folder_notes(sweep_dir, table) + notes + _nan_notes(final)
+    notes = _folder_notes(found, table) + notes + _nan_notes(final)
     methods = list(dict.fromkeys(final["method"]))
     scores = aggregate(final, methods, reps=reps) if len(final) else []
     pairs = default_pairs(methods, baseline) if pairs is None else pairs

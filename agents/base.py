@@ -41,6 +41,7 @@ import torch
 from agents.agent_config import AgentConfig
 from agents.common.checkpoint import rebuild
 from agents.common.feedback import run_feedback
+from agents.common.interrupt import stop_point
 from agents.common.loop_state import LoopState
 from agents.common.replay import ReplayBuffer
 from agents.conservative import ConservativeCritic
@@ -153,6 +154,7 @@ class OffPolicyAgent(LoopState):
         cfg, env = self.cfg, self.env
         log = logger or (lambda *_: None)
         while self.num_steps < total_steps:
+            stop_point()  # a deferred Ctrl-C stops here, between two whole steps
             t = self.num_steps
             if self.cfg.learned_reward:
                 self._maybe_feedback(t, log)

@@ -29,6 +29,7 @@ import torch
 
 from agents.common.checkpoint import rebuild
 from agents.common.feedback import run_feedback
+from agents.common.interrupt import stop_point
 from agents.common.loop_state import LoopState
 from agents.common.networks import QNets
 from agents.common.targets import polyak_update
@@ -239,6 +240,7 @@ class DiscreteAgent(LoopState):
         log = logger or (lambda *_: None)
         start = time.perf_counter()
         while self.num_steps < total_steps:
+            stop_point()  # a deferred Ctrl-C stops here, between two whole steps
             t = self.num_steps
             if cfg.learned_reward:
                 self._maybe_feedback(t, log)

@@ -44,6 +44,7 @@ import torch
 
 from agents import registry
 from agents.common.envs import make_base_env, make_env
+from agents.common.interrupt import DeferredInterrupt, StopRequested, stop_point
 from agents.common.run_folder import replace_earlier_run
 from agents.evaluation import evaluate
 from agents.presets import with_env_defaults
@@ -147,6 +148,46 @@ def _save_checkpoint(agent: Any, out: str, log: _RunLogger) -> None:
         state["eval_offset"] = log.rerun.eval_offset
     with replaced(mark) as tmp, open(tmp, "w", encoding="utf-8") as f:  # as checkpoint.pt is
         json.dump(state, f)
+
+
+def _train_steps(
+    agent: Any,
+    spec: TrainSpec,
+    out: str,
+    log: _RunLogger,
+    eval_env: gym.Env,
+    every: int,
+    bar: Any,
+) -> None:
+    """Train to ``spec.steps`` with evaluations, checkpoints and snapshots on their schedules,
+    and save a checkpoint before the final evaluation (a stop during it loses no training)."""
+    snap = spec.snapshot_every
+    while agent.num_steps < spec.steps:
+        target = min(spec.steps, (agent.num_steps // every + 1) * every)
+        if snap is not None:
+            target = min(target, (agent.num_steps // snap + 1) * snap)
+        agent.learn(target, logger=log, progress=bar)
+        if snap is not None and agent.num_steps % snap == 0:
+            _save_snapshot(agent, out)
+        if agent.num_steps < spec.steps and agent.num_steps % every == 0:
+            _evaluate(agent, eval_env, 1, agent.num_steps, log, every)
+            _save_checkpoint(agent, out, log)
+    stop_point()  # a stop asked during the last evaluation or snapshot
+    _save_checkpoint(agent, out, log)
+
+
+def _stopped(web: Any, message: str) -> None:
+    """Close the labelling page (if any) of a run stopped by Ctrl-C, and say how to go on."""
+    if web is not None:
+        from agents.web_teacher import close_web_teacher
+
+        close_web_teacher(web)
+    print(f"\n{message}", file=sys.stderr)
+
+
+def _saved_step(out: str) -> int | str:
+    """The step of the checkpoint in ``out`` (``"none"`` without one)."""
+    return _checkpoint_mark(out).get("num_steps", "none")
 
 
 def _save_snapshot(agent: Any, out: str) -> None:
@@ -374,29 +415,27 @@ def train(spec: TrainSpec, resume: str | None = None, overwrite: bool = False) -
     log.pref = getattr(agent, "pref_env", None)
     log.pairs_logged = 0 if log.pref is None else log.pref.num_feedback
     every = spec.eval_every or max(spec.steps // 10, 1)
-    snap = spec.snapshot_every
     try:
-        while agent.num_steps < spec.steps:
-            target = min(spec.steps, (agent.num_steps // every + 1) * every)
-            if snap is not None:
-                target = min(target, (agent.num_steps // snap + 1) * snap)
-            agent.learn(target, logger=log, progress=bar)
-            if snap is not None and agent.num_steps % snap == 0:
-                _save_snapshot(agent, out)
-            if agent.num_steps < spec.steps and agent.num_steps % every == 0:
-                _evaluate(agent, eval_env, 1, agent.num_steps, log, every)
-                _save_checkpoint(agent, out, log)
-    except KeyboardInterrupt:
-        _save_checkpoint(agent, out, log)
-        if web is not None:
-            close_web_teacher(web)
-        print(f"\nstopped at step {agent.num_steps}; continue with: pbrl-gym train --resume "
-              f"{out}", file=sys.stderr)  # fmt: skip
+        with DeferredInterrupt():
+            _train_steps(agent, spec, out, log, eval_env, every, bar)
+    except KeyboardInterrupt as exc:
+        if isinstance(exc, StopRequested):  # between two steps: the state is whole
+            _save_checkpoint(agent, out, log)
+            where = f"stopped at step {agent.num_steps}"
+        else:  # a second Ctrl-C, mid-step: the checkpoint on disk is the last whole one
+            where = f"stopped without saving; the last checkpoint is at step {_saved_step(out)}"
+        _stopped(web, f"{where}; continue with: pbrl-gym train --resume {out}")
         raise
     finally:
         if bar is not None:
             bar.close()
-    summary = _evaluate(agent, eval_env, spec.eval_episodes, agent.num_steps, log, every)
+    try:
+        summary = _evaluate(agent, eval_env, spec.eval_episodes, agent.num_steps, log, every)
+    except KeyboardInterrupt:
+        _stopped(web, f"stopped during the final evaluation; the checkpoint at step "
+                      f"{agent.num_steps} is saved, and pbrl-gym train --resume {out} evaluates "
+                      "again")  # fmt: skip
+        raise
     summary.update(steps=float(agent.num_steps))
     pref_env = getattr(agent, "pref_env", None)
     if pref_env is not None:

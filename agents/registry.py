@@ -33,7 +33,16 @@ from typing import Any, TypeVar
 
 from pbrl_gym.errors import ConfigError, PbRLError
 
-__all__ = ["register", "unregister", "get", "names", "algos_for", "load", "CheckpointError"]
+__all__ = [
+    "register",
+    "unregister",
+    "get",
+    "names",
+    "algos_for",
+    "load",
+    "restore",
+    "CheckpointError",
+]
 
 T = TypeVar("T", bound=type)
 
@@ -165,6 +174,12 @@ def load(path: str | os.PathLike[str], env: Any = None, device: str | None = Non
     import torch
 
     checkpoint = torch.load(os.fspath(path), map_location="cpu", weights_only=False)
+    return restore(checkpoint, path, env=env, device=device)
+
+
+def restore(checkpoint: Any, path: str | os.PathLike[str], env: Any = None,
+            device: str | None = None) -> Any:  # fmt: skip
+    """:func:`load` of a checkpoint already read from ``path`` (``torch.load``'s result)."""
     if not isinstance(checkpoint, dict) or "algo" not in checkpoint:
         raise CheckpointError(
             f"load({os.fspath(path)!r}): expected a dict with an 'algo' key written by "

@@ -17,6 +17,7 @@ Example:
 from __future__ import annotations
 
 import json
+import math
 import re
 from dataclasses import dataclass, field, fields, replace
 from typing import Any
@@ -26,6 +27,7 @@ import numpy as np
 
 from agents import registry
 from agents.agent_config import AgentConfig
+from agents.agent_flags import with_discount, with_noise, with_star
 from agents.conservative import STARConfig
 from agents.discrete_config import DQNConfig
 from agents.star import SAC_VARIANT
@@ -65,6 +67,8 @@ class Algo:
     """Registered agent for Discrete action spaces (None: no discrete version)."""
     regularized: bool = False
     """Has STAR's policy regulariser (``--eta`` and ``--beta`` apply)."""
+    own_queries: bool = False
+    """Chooses its queries itself (QPA), so ``--sampler`` does not apply."""
 
 
 ALGOS: dict[str, Algo] = {
@@ -77,7 +81,7 @@ ALGOS: dict[str, Algo] = {
     # SURF's semi-supervised reward learning (agents/surf.py; docs/agents-baselines.md)
     "surf": Algo("surf", preference=dict(SURF_PREFERENCE)),
     "mrn": Algo("mrn", preference={"margin": 0.0}),
-    "qpa": Algo("qpa", preference={"margin": 0.0}),
+    "qpa": Algo("qpa", preference={"margin": 0.0}, own_queries=True),
     "sac-true": Algo("sac-true", preference=None, discrete="dqn-true"),
     "td3-true": Algo("td3-true", preference=None, discrete="dqn-true"),
 }
@@ -87,7 +91,11 @@ ALGOS: dict[str, Algo] = {
 AGENT_SETTINGS: dict[str, tuple[type, str]] = {
     "seed_steps": (AgentConfig, "uniformly random steps (unset: scaled with --steps)"),
     "pretrain_steps": (AgentConfig, "state-entropy pre-training steps (unset: scaled)"),
-    "critic_warmup": (AgentConfig, "continuous agents"),
+    "critic_warmup": (
+        AgentConfig,
+        "continuous learned-reward agents; default: half the stored "
+        "transitions for star and star-no-*, 0 for the others",
+    ),
     "eta": (STARConfig, "STAR, continuous and discrete"),
     "beta": (STARConfig, "continuous STAR"),
     "exploration_noise": (TD3Config, "TD3 backbones"),
@@ -95,13 +103,17 @@ AGENT_SETTINGS: dict[str, tuple[type, str]] = {
     "final_noise": (TD3Config, "TD3 backbones"),
     "noise_exponent": (TD3Config, "TD3 backbones"),
     "gamma": (TD3Config, "every backbone"),
-    "n_step": (TD3Config, "every backbone; STAR's Q_xi stays one-step"),
+    "n_step": (
+        TD3Config,
+        "every backbone; STAR's Q_xi stays one-step; default: 3 on TD3 "
+        "backbones, 1 on SAC backbones and the discrete agents",
+    ),
     "double_q": (DQNConfig, "discrete agents"),
 }
 """Agent settings ``pbrl-gym train`` takes by name: setting -> (the config class whose field of
-that name documents it, which agents it applies to). Each is written into every config of the
-agent that has a field of that name (``gamma`` into TD3's, SAC's or the DQN's config); one the
-agent would ignore is refused."""
+that name documents it, which agents it applies to, and their defaults where agents differ).
+Each is written into every config of the agent that has a field of that name (``gamma`` into
+TD3's, SAC's or the DQN's config); one the agent would ignore is refused."""
 
 
 @dataclass(frozen=True)
@@ -133,7 +145,8 @@ class TrainSpec:
     batch: int | None = None
     """Batch size of every agent network."""
     paper_scale: bool = False
-    """Use the paper's 2x1024 agent networks and batch 1024."""
+    """Use the paper's 2x1024 agent networks and batch 1024 (``--hidden`` / ``--batch`` given
+    with it replace those sizes)."""
     eval_episodes: int = 5
     """Episodes of the final evaluation (true reward)."""
     eval_every: int | None = None
@@ -178,6 +191,7 @@ class TrainSpec:
             raise ConfigError(
                 f"TrainSpec: expected teacher 'scripted' or 'web'; got {self.teacher!r}."
             )
+        self._check_label_options()
         positive = {"hidden": self.hidden, "batch": self.batch, "eval_every": self.eval_every,
                     "threads": self.threads}  # fmt: skip
         for name, value in positive.items():
@@ -197,6 +211,29 @@ class TrainSpec:
             raise ConfigError(
                 f"TrainSpec: expected steps >= 1, eval_episodes >= 1; got steps={self.steps}, "
                 f"eval_episodes={self.eval_episodes}."
+            )
+
+    def _check_label_options(self) -> None:
+        """The ``label_*`` options: in range, and given only with ``--teacher web``."""
+        defaults = {f.name: f.default for f in fields(self) if f.name.startswith("label_")}
+        changed = [n for n, d in defaults.items() if getattr(self, n) != d]
+        if self.teacher != "web" and changed:
+            flags = ", ".join(f"{_flag(n)} {getattr(self, n)}" for n in changed)
+            raise ConfigError(
+                f"{flags}: the labelling page's options apply to --teacher web; this run's "
+                f"teacher is {self.teacher!r}, so they would change nothing. Drop them, or add "
+                "--teacher web."
+            )
+        t, port, overlap = self.label_timeout, self.label_port, self.label_overlap
+        if not (math.isfinite(t) and t >= 0):
+            raise ConfigError(f"TrainSpec: expected label_timeout >= 0 (seconds); got {t}.")
+        if isinstance(port, bool) or not isinstance(port, int) or not 0 <= port <= 65535:
+            raise ConfigError(f"TrainSpec: expected label_port in [0, 65535]; got {port!r}.")
+        if not 0.0 <= overlap <= 1.0:
+            raise ConfigError(f"TrainSpec: expected label_overlap in [0, 1]; got {overlap}.")
+        if not isinstance(self.label_host, str) or not self.label_host:
+            raise ConfigError(
+                f"TrainSpec: expected label_host a host name or address; got {self.label_host!r}."
             )
 
     @property
@@ -248,6 +285,11 @@ def preference_config(spec: TrainSpec) -> PreferenceConfig | None:
     algo = algo_of(spec)
     given = dict(spec.preference)
     if algo.preference is None:
+        if spec.teacher == "web":
+            raise ConfigError(
+                f"--teacher web: --algo {spec.algo} trains on the true reward and asks no "
+                "preferences. Drop --teacher web, or pick a learned-reward algorithm."
+            )
         if given:
             flags = ", ".join(_flag(k) for k in given)
             raise ConfigError(
@@ -261,6 +303,11 @@ def preference_config(spec: TrainSpec) -> PreferenceConfig | None:
                 f"{_flag(name)}={given[name]}: --algo {spec.algo} is defined by {name}="
                 f"{algo.preference[name]} (it is an ablation); use --algo star to set it."
             )
+    if algo.own_queries and "sampler" in given:
+        raise ConfigError(
+            f"--sampler {given['sampler']}: --algo {spec.algo} chooses its queries itself (from "
+            "the most recent episodes), so the env's sampler would change nothing. Drop it."
+        )
     if given.get("max_feedback") == 0:
         raise ConfigError(
             f"--max-feedback 0: --algo {spec.algo} learns its reward from labels, and with none "
@@ -332,6 +379,13 @@ def agent_config(cls: type, spec: TrainSpec, overrides: dict[str, Any]) -> Any:
     }
     sched.update({k: v for k, v in given.items() if v is not None})
     if not getattr(cfg, "learned_reward", True):
+        for name in ("pretrain_steps", "critic_warmup"):
+            if spec.agent.get(name) is not None:
+                raise ConfigError(
+                    f"{_flag(name)}={spec.agent[name]}: --algo {spec.algo} trains on the true "
+                    "reward from the start, with no state-entropy pre-training and no first "
+                    "feedback round, so the flag would change nothing. Drop it."
+                )
         sched["pretrain_steps"] = 0
     upd = {k: v for k, v in {**sched, **overrides}.items() if k in names}
     if "queries_per_feedback" in names and "queries_per_feedback" in spec.preference:
@@ -345,9 +399,9 @@ def agent_config(cls: type, spec: TrainSpec, overrides: dict[str, Any]) -> Any:
             )
         upd["critic_warmup"] = warmup
     cfg = replace(cfg, **upd)
-    cfg = _with_star(cfg, spec, names)
-    cfg = _with_noise(cfg, spec)
-    cfg = _with_discount(cfg, spec)
+    cfg = with_star(cfg, spec, names)
+    cfg = with_noise(cfg, spec)
+    cfg = with_discount(cfg, spec)
     if spec.paper_scale and hasattr(cfg, "paper_scale"):
         cfg = cfg.paper_scale()
     if (spec.hidden or spec.batch) and hasattr(cfg, "scaled"):
@@ -355,86 +409,6 @@ def agent_config(cls: type, spec: TrainSpec, overrides: dict[str, Any]) -> Any:
         hidden = (spec.hidden,) * 2 if spec.hidden else backbone.hidden_sizes
         cfg = cfg.scaled(hidden, spec.batch or backbone.batch_size)
     return cfg
-
-
-def _with_star(cfg: Any, spec: TrainSpec, names: set[str]) -> Any:
-    """Apply ``--eta`` / ``--beta``; refused for an agent without STAR's regulariser."""
-    eta, beta = spec.agent.get("eta"), spec.agent.get("beta")
-    if eta is None and beta is None:
-        return cfg
-    star = getattr(cfg, "star", None)
-    if star is not None:
-        return replace(cfg, star=replace(
-            star, eta=star.eta if eta is None else eta, beta=star.beta if beta is None else beta,
-        ))  # fmt: skip
-    if "eta" in names and getattr(cfg, "eta", 0) > 0:  # discrete STAR: Eq. (12)'s weight
-        if beta is not None:
-            raise ConfigError(
-                f"--beta={beta}: the soft-maximum temperature applies to continuous STAR "
-                "only; discrete agents back up a hard in-sample max (Eq. 11). Drop --beta."
-            )
-        return replace(cfg, eta=eta) if eta is not None else cfg
-    flag = "--eta" if eta is not None else "--beta"
-    raise ConfigError(
-        f"{flag}: --algo {spec.algo} has no STAR policy regularisation "
-        f"({'that is what it ablates' if spec.algo.startswith('star-no-') else 'it is not STAR'}),"
-        " so the flag would change nothing. Drop it, or use --algo star."
-    )
-
-
-def _with_noise(cfg: Any, spec: TrainSpec) -> Any:
-    """Apply ``--exploration-noise`` / ``--pretrain-noise`` / ``--final-noise`` /
-    ``--noise-exponent``; they exist for TD3 backbones only."""
-    names = ("exploration_noise", "pretrain_noise", "final_noise", "noise_exponent")
-    noise = {k: spec.agent[k] for k in names if spec.agent.get(k) is not None}
-    if not noise:
-        return cfg
-    if getattr(cfg, "backbone", None) != "td3":
-        flags = ", ".join(f"{_flag(k)}={v}" for k, v in noise.items())
-        raise ConfigError(
-            f"{flags}: exploration noise applies to TD3-backbone algorithms (star, star-no-pmr, "
-            f"star-no-pr, star-no-both, td3-true); --algo {spec.algo} explores by other means "
-            "(SAC's entropy, epsilon-greedy). Drop the flag or pick a TD3-backbone algorithm."
-        )
-    if "pretrain_noise" in noise and not (cfg.learned_reward and cfg.pretrain_steps > 0):
-        raise ConfigError(
-            f"--pretrain-noise={noise['pretrain_noise']}: this run has no state-entropy "
-            f"pre-training (--algo {spec.algo}, pretrain_steps={cfg.pretrain_steps}), so the flag "
-            "would change nothing. Drop it, or pick a learned-reward algorithm with "
-            "--pretrain-steps > 0."
-        )
-    if "final_noise" in noise and not cfg.learned_reward:
-        raise ConfigError(
-            f"--final-noise={noise['final_noise']}: --algo {spec.algo} trains on the true reward "
-            "and has no label budget to spend, so the flag would change nothing. Drop it, or pick "
-            "a learned-reward algorithm."
-        )
-    return replace(cfg, td3=replace(cfg.td3, **noise))
-
-
-def _with_discount(cfg: Any, spec: TrainSpec) -> Any:
-    """Apply ``--gamma`` and ``--n-step`` (every backbone) and ``--double-q`` (DQN-based agents
-    only)."""
-    gamma, n_step, double_q = (spec.agent.get(k) for k in ("gamma", "n_step", "double_q"))
-    if double_q and not hasattr(cfg, "dqn"):
-        raise ConfigError(
-            f"--double-q: Double DQN targets apply to the discrete agents (Discrete action "
-            f"spaces); --algo {spec.algo} on this env is an actor-critic whose critics already "
-            "take the minimum of two Q estimates. Drop --double-q."
-        )
-    changes: dict[str, Any] = {}
-    for name in ("td3", "sac", "dqn"):
-        sub = getattr(cfg, name, None)
-        if sub is None:
-            continue
-        upd: dict[str, Any] = {} if gamma is None else {"gamma": gamma}
-        if double_q is not None and name == "dqn":
-            upd["double_q"] = bool(double_q)
-        if n_step is not None:
-            upd["n_step"] = n_step
-        if upd:
-            changes[name] = replace(sub, **upd)
-    return replace(cfg, **changes) if changes else cfg
 
 
 def saved_spec(config: dict[str, Any]) -> TrainSpec:

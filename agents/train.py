@@ -31,7 +31,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
-import pickle
 import resource
 import sys
 import time
@@ -45,9 +44,17 @@ import torch
 from agents import registry
 from agents.common.envs import make_base_env, make_env
 from agents.common.interrupt import DeferredInterrupt, StopRequested, stop_point
-from agents.common.run_folder import replace_earlier_run
 from agents.evaluation import evaluate
 from agents.presets import with_env_defaults
+from agents.run_dir import (
+    CHECKPOINT_MARK,
+    checkpoint_mark,
+    drop_rows_after_checkpoint,
+    load_checkpoint,
+    prepare_fresh_run,
+    resume_spec,
+    resumed_spec,
+)
 from agents.spec import (
     ALGOS,
     SPEC_FORMAT,
@@ -59,12 +66,10 @@ from agents.spec import (
     schedule_for,
 )
 from pbrl_gym._files import replaced
-from pbrl_gym.errors import ConfigError, FeedbackError, PbRLError
+from pbrl_gym.errors import ConfigError, FeedbackError
 
-__all__ = ["TrainSpec", "ALGOS", "saved_spec", "schedule_for", "train"]
+__all__ = ["TrainSpec", "ALGOS", "resume_spec", "saved_spec", "schedule_for", "train"]
 
-RUN_FILES = ("config.json", "checkpoint.pt", "checkpoint.json", "eval.json", "metrics.jsonl")
-WEB_FILES = ("web_queue.sqlite", "clips")
 """A ``--teacher web`` run's queue and clip folder (``pbrl_gym.human.teacher.QUEUE_FILE`` and
 ``CLIPS_DIR``, named here so that train needs no web extra): ``--overwrite`` removes them too,
 so that a new run never trains on answers given to an earlier one."""
@@ -135,9 +140,6 @@ def _evaluate(
     return summary
 
 
-CHECKPOINT_MARK = "checkpoint.json"  # one of RUN_FILES
-
-
 def _save_checkpoint(agent: Any, out: str, log: _RunLogger) -> None:
     """Save ``checkpoint.pt`` and record the step and the metrics written so far beside it."""
     agent.save(os.path.join(out, "checkpoint.pt"))
@@ -176,6 +178,21 @@ def _train_steps(
     _save_checkpoint(agent, out, log)
 
 
+def _warn_unreachable_budget(agent: Any, steps: int) -> None:
+    """Say so when the feedback schedule of ``steps`` steps cannot ask the whole label budget."""
+    pref, schedule = getattr(agent, "pref_env", None), getattr(agent, "schedule", None)
+    if pref is None or schedule is None:
+        return
+    per_round = agent.cfg.queries_per_feedback or pref.config.queries_per_feedback
+    rounds = schedule.rounds_before(steps)
+    if rounds * per_round < pref.max_feedback:
+        print(f"pbrl-gym train: --max-feedback {pref.max_feedback} cannot be reached: {steps} "
+              f"steps hold {rounds} feedback rounds (from step {schedule.learn_start}, every "
+              f"{schedule.feedback_every}) of {per_round} pairs, at most {rounds * per_round} "
+              "labels; raise --steps or --queries-per-feedback, or lower --feedback-every.",
+              file=sys.stderr)  # fmt: skip
+
+
 def _stopped(web: Any, message: str) -> None:
     """Close the labelling page (if any) of a run stopped by Ctrl-C, and say how to go on."""
     if web is not None:
@@ -187,7 +204,7 @@ def _stopped(web: Any, message: str) -> None:
 
 def _saved_step(out: str) -> int | str:
     """The step of the checkpoint in ``out`` (``"none"`` without one)."""
-    return _checkpoint_mark(out).get("num_steps", "none")
+    return checkpoint_mark(out).get("num_steps", "none")
 
 
 def _save_snapshot(agent: Any, out: str) -> None:
@@ -209,107 +226,14 @@ def _recording_env_kwargs(probe: gym.Env, env_kwargs: dict[str, Any]) -> dict[st
     return web_env_kwargs(probe, env_kwargs)  # the labelling page's rule
 
 
-def _checkpoint_mark(out: str) -> dict[str, Any]:
-    """What :func:`_save_checkpoint` recorded beside the checkpoint; ``{}`` without the file."""
-    mark_path = os.path.join(out, CHECKPOINT_MARK)
-    if not os.path.exists(mark_path):
-        return {}
-    try:
-        with open(mark_path, encoding="utf-8") as f:
-            return dict(json.load(f))
-    except (ValueError, TypeError) as exc:
-        raise ConfigError(
-            f"--resume {out!r}: {CHECKPOINT_MARK} is damaged ({exc}); it is rewritten at every "
-            "checkpoint, so delete it to resume without trimming metrics.jsonl."
-        ) from None
-
-
-def _drop_rows_after_checkpoint(out: str, num_steps: int) -> None:
-    """Cut ``metrics.jsonl`` back to its length when the checkpoint of step ``num_steps`` was
-    saved: a run killed later had logged rows past it, which the resumed run logs again."""
-    metrics = os.path.join(out, "metrics.jsonl")
-    mark = _checkpoint_mark(out)
-    if not (mark and os.path.exists(metrics)):
-        return
-    size = os.path.getsize(metrics)
-    if mark.get("num_steps") != num_steps or size <= mark.get("metrics_bytes", size):
-        return
-    with open(metrics, "r+b") as f:
-        f.truncate(mark["metrics_bytes"])
-    print(f"{out}: dropped the metrics.jsonl rows logged after the checkpoint of step "
-          f"{num_steps} ({size - mark['metrics_bytes']} bytes)", file=sys.stderr)  # fmt: skip
-
-
-def _prepare_fresh_run(out: str, overwrite: bool) -> None:
-    """Refuse a fresh run into a folder holding an earlier run unless ``overwrite``; with it,
-    remove the earlier run's files (mixing two runs' metrics, or keeping a checkpoint that does
-    not match the new config.json, would mislead)."""
-    names = list(RUN_FILES) + list(WEB_FILES) + ["train.rrd"]
-    names += [n for n in os.listdir(out) if n.startswith("train-resume-") and n.endswith(".rrd")]
-
-    def refusal(stale: list[str]) -> str:
-        return (f"--out {out}: the folder holds an earlier run ({', '.join(stale)}); continue it "
-                f"with `pbrl-gym train --resume {out}`, replace it with --overwrite, or choose "
-                "another --out.")  # fmt: skip
-
-    stale = replace_earlier_run(out, names, overwrite, refusal)
-    if stale:
-        print(f"{out}: removed the earlier run's {', '.join(stale)} (--overwrite)", file=sys.stderr)
-
-
-def _load_checkpoint(path: str, env: Any, device: str) -> Any:
-    """``registry.load``, with a damaged file named as such."""
-    try:
-        return registry.load(path, env=env, device=device)
-    except PbRLError:
-        raise
-    except (RuntimeError, EOFError, pickle.UnpicklingError, KeyError, AttributeError) as exc:
-        raise registry.CheckpointError(
-            f"--resume: {path} is not a checkpoint pbrl-gym train wrote, or is damaged "
-            f"({type(exc).__name__}: {exc})."
-        ) from None
-
-
-#: The options ``--resume`` takes from the command line; the rest come from the run's
-#: config.json.
-RESUME_FLAGS = ("steps", "progress", "device", "threads")
-
-
-def _resumed_spec(spec: TrainSpec, resume: str) -> tuple[TrainSpec, dict[str, Any]]:
-    cfg_path = os.path.join(resume, "config.json")
-    if not (os.path.exists(cfg_path) and os.path.exists(os.path.join(resume, "checkpoint.pt"))):
-        raise ConfigError(
-            f"--resume {resume!r}: expected config.json and checkpoint.pt written by "
-            "pbrl-gym train in that folder."
-        )
-    try:
-        with open(cfg_path, encoding="utf-8") as f:
-            saved = json.load(f)
-        old = saved_spec(saved)
-    except ConfigError:
-        raise
-    except (ValueError, KeyError, TypeError, AttributeError) as exc:  # JSON, layout, encoding
-        raise ConfigError(
-            f"--resume {resume!r}: config.json is not one pbrl-gym train wrote, or is damaged "
-            f"({type(exc).__name__}: {exc})."
-        ) from None
-    if spec.steps != TrainSpec.steps and spec.steps < old.steps:
-        raise ConfigError(
-            f"--resume {resume!r}: --steps {spec.steps} is fewer than the run's {old.steps}; a "
-            "resumed run goes on to its planned steps, or to more with a larger --steps."
-        )
-    steps = spec.steps if spec.steps != TrainSpec.steps else old.steps
-    taken = {name: getattr(spec, name) for name in RESUME_FLAGS}
-    spec = replace(old, out=resume, **{**taken, "steps": steps})
-    return spec, saved
-
-
 def train(spec: TrainSpec, resume: str | None = None, overwrite: bool = False) -> dict[str, float]:
     """Run (or, with ``resume=DIR``, continue) a training run; returns the final evaluation.
 
     Args:
-        spec: Run options; with ``resume`` only ``steps`` (if larger), ``progress``,
-            ``device`` and ``threads`` are taken from it, the rest from ``DIR/config.json``.
+        spec: Run options; with ``resume`` only the fields of
+            :data:`~agents.run_dir.RESUME_FLAGS` are taken from it (``steps``: the steps to
+            reach, at least the run's), the rest from ``DIR/config.json``;
+            :func:`~agents.run_dir.resume_spec` gives the run's own spec to start from.
         resume: Folder of a stopped run.
         overwrite: Replace an earlier run in ``spec.out`` (otherwise refused).
 
@@ -321,7 +245,7 @@ def train(spec: TrainSpec, resume: str | None = None, overwrite: bool = False) -
     """
     saved: dict[str, Any] = {}
     if resume is not None:
-        spec, saved = _resumed_spec(spec, resume)
+        spec, saved = resumed_spec(spec, resume)
     out = spec.out_dir
     if os.path.exists(out) and not os.path.isdir(out):
         raise ConfigError(f"--out {out!r}: expected a folder (or a new path); it is a file.")
@@ -333,7 +257,7 @@ def train(spec: TrainSpec, resume: str | None = None, overwrite: bool = False) -
     torch.set_num_threads(spec.threads)
     os.makedirs(out, exist_ok=True)
     if resume is None:
-        _prepare_fresh_run(out, overwrite)
+        prepare_fresh_run(out, overwrite)
         spec, filled = with_env_defaults(replace(spec, out=out))
         if filled:
             print(f"pbrl-gym train: {spec.env} defaults applied (an explicit flag overrides "
@@ -372,13 +296,15 @@ def train(spec: TrainSpec, resume: str | None = None, overwrite: bool = False) -
         eval_env = EpisodeTape(eval_env, every=20, max_frames=50)
     cls = registry.get(name)
     if resume is not None:
-        agent = _load_checkpoint(os.path.join(out, "checkpoint.pt"), env, spec.device)
+        agent = load_checkpoint(os.path.join(out, "checkpoint.pt"), env, spec.device, name,
+                                 spec.env)  # fmt: skip
         recording_id = saved.get("recording_id")
         rrd = f"train-resume-{saved.get('resumes', 0) + 1}.rrd"
     else:
         agent = cls(env, agent_config(cls, spec, overrides), seed=spec.seed,
                     device=spec.device, env_spec=env_spec)  # fmt: skip
         recording_id, rrd = None, "train.rrd"
+        _warn_unreachable_budget(agent, spec.steps)
     if spec.snapshot_every is not None and not hasattr(getattr(agent, "backbone", None), "nets"):
         raise ConfigError(
             f"--snapshot-every saves an actor's weights; {name} ({type(agent).__name__}) has none."
@@ -387,7 +313,7 @@ def train(spec: TrainSpec, resume: str | None = None, overwrite: bool = False) -
     if spec.rerun:
         from pbrl_gym.viz import RerunLogger
 
-        offset = _checkpoint_mark(out).get("eval_offset", 0) if resume is not None else 0
+        offset = checkpoint_mark(out).get("eval_offset", 0) if resume is not None else 0
         rerun = RerunLogger(os.path.join(out, rrd), recording_id=recording_id, eval_offset=offset)
         recording_id = rerun.recording_id
     meta = {
@@ -405,7 +331,7 @@ def train(spec: TrainSpec, resume: str | None = None, overwrite: bool = False) -
         bar = tqdm(total=spec.steps, initial=agent.num_steps, desc=f"{spec.algo} {spec.env}",
                    unit="step", mininterval=0.5, file=sys.stderr)  # fmt: skip
     if resume is not None:
-        _drop_rows_after_checkpoint(out, agent.num_steps)
+        drop_rows_after_checkpoint(out, agent.num_steps)
     web = None
     if spec.teacher == "web":
         from agents.web_teacher import close_web_teacher, web_teacher

@@ -26,7 +26,6 @@ import re
 import sys
 import typing
 from collections.abc import Sequence
-from typing import Any
 
 __all__ = ["main"]
 
@@ -97,7 +96,8 @@ def _add_agent_arguments(group: argparse._ArgumentGroup) -> None:
     for name, (cls, applies) in AGENT_SETTINGS.items():
         field = {f.name: f for f in dataclasses.fields(cls)}[name]
         hint = typing.get_type_hints(cls)[name]
-        help_text = f"{_plain(_field_docs(cls).get(name, ''))} [{applies}; default {field.default}]"
+        shown = applies if "default:" in applies else f"{applies}; default {field.default}"
+        help_text = f"{_plain(_field_docs(cls).get(name, ''))} [{shown}]"
         flag = "--" + name.replace("_", "-")
         if hint is bool:
             group.add_argument(flag, action=argparse.BooleanOptionalAction, default=None,
@@ -111,7 +111,7 @@ def _add_train_arguments(parser: argparse.ArgumentParser) -> None:
     from agents.train import ALGOS, TrainSpec
     from pbrl_gym.config import PreferenceConfig
 
-    _add_dataclass_arguments(parser, TrainSpec, skip=("preference", "agent"))
+    _add_dataclass_arguments(parser, TrainSpec, skip=("preference", "agent"), unset_defaults=True)
     _add_agent_arguments(parser.add_argument_group("agent settings (unset: the agent's)"))
     for action in parser._actions:
         if action.dest == "algo":
@@ -130,34 +130,16 @@ def _add_train_arguments(parser: argparse.ArgumentParser) -> None:
     )
 
 
-def _check_resume_flags(
-    args: argparse.Namespace, values: dict[str, Any], settings: dict[str, Any]
-) -> None:
-    """Refuse flags that ``--resume`` would ignore (a resumed run keeps its saved options)."""
-    from agents.train import RESUME_FLAGS, TrainSpec
-    from pbrl_gym.errors import ConfigError
-
-    defaults = {f.name: f.default for f in dataclasses.fields(TrainSpec) if f.name in values}
-    given = [n for n, v in values.items() if n not in RESUME_FLAGS and v != defaults[n]]
-    given += sorted(settings) + (["overwrite"] if args.overwrite else [])
-    if given:
-        flags = ", ".join("--" + n.replace("_", "-") for n in given)
-        raise ConfigError(
-            f"--resume {args.resume}: a resumed run keeps the options in its config.json and "
-            f"takes only --steps, --progress, --device and --threads; got {flags}. Start a new "
-            "run (another --out) to change them."
-        )
-
-
 def _run_train(args: argparse.Namespace) -> int:
     from agents.spec import AGENT_SETTINGS
-    from agents.train import TrainSpec, train
+    from agents.train import TrainSpec, resume_spec, train
     from pbrl_gym.config import PreferenceConfig
+    from pbrl_gym.errors import ConfigError
 
-    values = {
+    given = {
         f.name: getattr(args, f.name)
         for f in dataclasses.fields(TrainSpec)
-        if f.name not in ("preference", "agent")
+        if f.name not in ("preference", "agent") and getattr(args, f.name) is not None
     }
     agent = {
         name: getattr(args, name) for name in AGENT_SETTINGS if getattr(args, name) is not None
@@ -170,8 +152,14 @@ def _run_train(args: argparse.Namespace) -> int:
     if "reward_hidden_sizes" in preference:
         preference["reward_hidden_sizes"] = tuple(preference["reward_hidden_sizes"])
     if args.resume is not None:
-        _check_resume_flags(args, values, {**agent, **preference})
-    spec = TrainSpec(**values, preference=preference, agent=agent)
+        if args.overwrite:
+            raise ConfigError(
+                f"--resume {args.resume}: --overwrite replaces a run and --resume continues "
+                "one; give one of them."
+            )
+        spec = resume_spec(args.resume, given, {**agent, **preference})
+    else:
+        spec = TrainSpec(**given, preference=preference, agent=agent)
     try:
         summary = train(spec, resume=args.resume, overwrite=args.overwrite)
     except KeyboardInterrupt:
@@ -261,6 +249,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         return commands[args.command](args)
     except (PbRLError, FileNotFoundError) as exc:
         print(f"pbrl-gym {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:  # an --out that cannot be made or written, a full disk, ...
+        where = f" ({exc.filename})" if exc.filename else ""
+        print(f"pbrl-gym {args.command}: error: {exc.strerror or exc}{where}", file=sys.stderr)
         return 2
 
 

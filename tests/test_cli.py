@@ -478,18 +478,33 @@ def finished_run(tmp_path_factory):
 @pytest.mark.parametrize(
     "extra, match",
     [
-        (["--algo", "pebble", "--seed", "7", "--margin", "0.3"], r"got --algo, --seed, --margin"),
         (
-            ["--overwrite"],
-            r"takes only --steps, --progress, --device and --threads; got "
-            r"--overwrite",
-        ),  # fmt: skip
+            ["--algo", "pebble", "--seed", "7", "--margin", "0.3"],
+            r"takes only --steps, --progress, --device, --threads, --label-host, --label-port, "
+            r"--label-timeout; got --algo pebble \(the run's: sac-true\), --seed 7 \(the run's: "
+            r"0\), --margin 0.3 \(the run's: unset\)",
+        ),
+        (["--env", "HalfCheetah-v5"], r"got --env HalfCheetah-v5 \(the run's: Pendulum-v1\)"),
+        (["--seed", "0", "--eval-episodes", "5"], r"got --eval-episodes 5 \(the run's: 1\)\."),
+        (["--overwrite"], r"--overwrite replaces a run and --resume continues one"),
         (["--steps", "20"], r"--steps 20 is fewer than the run's 50"),
     ],
 )
 def test_resume_refuses_the_flags_it_would_ignore(finished_run, capsys, extra, match):
     assert main(["train", "--resume", str(finished_run), *extra]) == 2
     assert re.search(match, capsys.readouterr().err)
+
+
+def test_resume_takes_steps_and_the_run_s_own_values_typed_again(finished_run, tmp_path):
+    run = tmp_path / "copy"
+    shutil.copytree(finished_run, run)
+    # the run's own values, typed again, are accepted (--seed 0 is also the default)
+    argv = ["train", "--resume", str(run), "--algo", "sac-true", "--no-rerun", "--seed", "0",
+            "--steps", "60", "--no-progress"]  # fmt: skip
+    assert main(argv) == 0
+    assert json.loads((run / "eval.json").read_text())["steps"] == 60
+    config = json.loads((run / "config.json").read_text())
+    assert config["spec"]["steps"] == 60 and config["spec"]["eval_every"] == 5  # 50 // 10 kept
 
 
 @pytest.mark.parametrize(
@@ -503,8 +518,20 @@ def test_resume_refuses_the_flags_it_would_ignore(finished_run, capsys, extra, m
         (["--device", "foo"], r"expected device 'cpu', 'cuda', 'cuda:N' or 'mps'; got 'foo'"),
         (["--env-kwargs", '{"foo": 1}'], r"--env-kwargs \{\"foo\": 1\}: Pendulum-v1 does not take"),
         (["--max-feedback", "0"], r"--max-feedback 0: --algo star learns its reward from labels"),
+        (["--algo", "sac-true", "--pretrain-steps", "300"],
+         r"--pretrain-steps=300: --algo sac-true trains on the true reward from the start"),
+        (["--algo", "td3-true", "--critic-warmup", "50"], r"--critic-warmup=50: --algo td3-true"),
+        (["--label-timeout", "5"], r"--label-timeout 5.0: the labelling page's options apply to "
+                                   r"--teacher web; this run's teacher is 'scripted'"),
+        (["--teacher", "web", "--label-overlap", "7"], r"expected label_overlap in \[0, 1\]"),
+        (["--teacher", "web", "--label-port", "99999"], r"expected label_port in \[0, 65535\]"),
+        (["--teacher", "web", "--label-timeout", "-5"], r"expected label_timeout >= 0"),
+        (["--algo", "sac-true", "--teacher", "web"],
+         r"--teacher web: --algo sac-true trains on the true reward and asks no preferences"),
+        (["--algo", "qpa", "--sampler", "entropy"],
+         r"--sampler entropy: --algo qpa chooses its queries itself"),
     ],
-)
+)  # fmt: skip
 def test_bad_train_values_are_refused_before_anything_runs(tmp_path, capsys, flags, match):
     out = tmp_path / "run"
     argv = ["train", "--env", "Pendulum-v1", "--steps", "10", "--out", str(out), *flags]
@@ -541,3 +568,71 @@ def test_a_damaged_run_folder_is_named_on_resume(finished_run, tmp_path, capsys,
     damage(run)
     assert main(["train", "--resume", str(run), "--no-progress"]) == 2
     assert re.search(match, capsys.readouterr().err)
+
+
+def test_a_folder_whose_run_never_reached_a_checkpoint_is_not_offered_to_resume(tmp_path, capsys):
+    out = tmp_path / "run"
+    out.mkdir()
+    (out / "config.json").write_text("{}")
+    assert main(["train", "--env", "Pendulum-v1", "--steps", "10", "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "(config.json); it never reached a checkpoint; replace it with --overwrite" in err
+    assert "--resume" not in err
+
+
+def test_overwrite_removes_the_earlier_runs_snapshots(tmp_path, capsys):
+    out = tmp_path / "run"
+    args = ["train", "--env", "Pendulum-v1", "--algo", "sac-true", "--steps", "40", "--no-rerun",
+            "--out", str(out), *TRUE_TINY]  # fmt: skip
+    assert main([*args, "--snapshot-every", "20"]) == 0
+    assert sorted(p.name for p in (out / "snapshots").iterdir()) == [
+        "actor_0000020.pt", "actor_0000040.pt",
+    ]  # fmt: skip
+    assert main([*args, "--overwrite"]) == 0
+    assert not (out / "snapshots").exists()
+
+
+def test_resume_refuses_a_checkpoint_of_another_run(finished_run, tmp_path, capsys):
+    other = tmp_path / "other"
+    argv = ["train", "--env", "Pendulum-v1", "--algo", "td3-true", "--steps", "40", "--no-rerun",
+            "--out", str(other), *TRUE_TINY]  # fmt: skip
+    assert main(argv) == 0
+    run = tmp_path / "copy"
+    shutil.copytree(finished_run, run)
+    (run / "eval.json").unlink()
+    shutil.copy(other / "checkpoint.pt", run / "checkpoint.pt")
+    capsys.readouterr()
+    assert main(["train", "--resume", str(run), "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert (
+        "holds a td3-true agent on Pendulum-v1, but config.json beside it describes sac-true" in err
+    )
+
+
+def test_a_label_budget_the_schedule_cannot_reach_is_named(tmp_path, capsys):
+    out = tmp_path / "run"
+    argv = ["train", "--env", "Pendulum-v1", "--steps", "300", "--out", str(out), "--no-rerun",
+            *TRUE_TINY, "--segment-length", "10", "--reward-updates", "5",
+            "--max-feedback", "5000"]  # fmt: skip
+    assert main(argv) == 0
+    err = capsys.readouterr().err
+    # schedule_for(300): learning starts at step 50 + 0, a round every 50 steps
+    assert "--max-feedback 5000 cannot be reached: 300 steps hold 5 feedback rounds" in err
+    assert json.loads((out / "eval.json").read_text())["queries"] == 5 * 10
+
+
+def test_an_out_that_cannot_be_made_is_an_error_not_a_traceback(tmp_path, capsys):
+    afile = tmp_path / "afile"
+    afile.write_text("")
+    argv = ["train", "--env", "Pendulum-v1", "--steps", "10", "--out", str(afile / "run")]
+    assert main([*argv, "--no-progress", "--no-rerun"]) == 2
+    assert re.search(r"pbrl-gym train: error: Not a directory", capsys.readouterr().err)
+
+
+def test_agent_settings_help_names_the_defaults_that_differ_between_algorithms(capsys):
+    with pytest.raises(SystemExit):
+        main(["train", "--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    assert "half the stored transitions for star and star-no-*, 0 for the others" in text
+    assert "3 on TD3 backbones, 1 on SAC backbones and the discrete agents" in text
+    assert "default 0]" not in text.split("--critic-warmup")[1][:400]

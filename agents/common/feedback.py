@@ -37,6 +37,17 @@ class FeedbackSchedule:
         self.started = False
         """True once reward learning has started (the first round was due)."""
 
+    def rounds_before(self, steps: int) -> int:
+        """How many rounds fall due in a run of ``steps`` env steps (steps ``0 .. steps - 1``).
+
+        Example:
+            >>> FeedbackSchedule(learn_start=100, feedback_every=50).rounds_before(300)
+            4
+        """
+        if steps <= self.learn_start:
+            return 0
+        return 1 + (steps - 1 - self.learn_start) // self.feedback_every
+
     def step(self, t: int) -> str | None:
         """``"first"`` for the first due round (marking :attr:`started`), ``"round"`` for a
         later one, None when no round is due at step ``t``."""

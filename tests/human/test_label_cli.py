@@ -50,25 +50,29 @@ def test_web_teacher_on_an_env_without_restorable_states_records_frames(tmp_path
     assert len(list((out / CLIPS_DIR).glob("*.mp4"))) == 20
 
 
-def test_overwrite_removes_the_earlier_runs_queue_and_clips(tmp_path, capsys):
-    from agents.train import WEB_FILES
+def test_overwrite_never_removes_answers_and_removes_an_unanswered_queue(tmp_path, capsys):
+    from agents.run_dir import WEB_FILES
 
     assert WEB_FILES == (QUEUE_FILE, CLIPS_DIR)
     out = tmp_path / "run"
     args = ["train", "--env", "HalfCheetah-v5", "--steps", "300", "--out", str(out),
             "--teacher", "web", "--label-timeout", "0", "--no-rerun", *TINY]  # fmt: skip
     assert main(args) == 2
+    (out / CLIPS_DIR / "stale.mp4").write_bytes(b"x")
+    assert main([*args, "--overwrite", "--seed", "1"]) == 2  # nobody had answered: replaced
+    assert "web_queue.sqlite, clips (--overwrite)" in capsys.readouterr().err
+    assert not (out / CLIPS_DIR / "stale.mp4").exists()
     queue = LabelQueue(out / QUEUE_FILE)
     first = queue.next_pair("ana")
     queue.submit(first["key"], "ana", "left", nonce="nonce-0001")
     queue.close()
-    (out / CLIPS_DIR / "stale.mp4").write_bytes(b"x")
-    assert main([*args, "--overwrite", "--seed", "1"]) == 2
-    assert "web_queue.sqlite, clips (--overwrite)" in capsys.readouterr().err
+    assert main([*args, "--overwrite", "--seed", "2"]) == 2
+    err = capsys.readouterr().err
+    assert "web_queue.sqlite holds 1 answer people gave on the labelling page" in err
     queue = LabelQueue(out / QUEUE_FILE)
-    assert queue.answers() == [] and queue.progress()["asked_total"] == 10  # the new run's only
+    assert [a["choice"] for a in queue.answers()] == ["left"]  # kept
     queue.close()
-    assert not (out / CLIPS_DIR / "stale.mp4").exists()
+    assert json.loads((out / "config.json").read_text())["spec"]["seed"] == 1  # nothing replaced
 
 
 def test_label_refuses_a_folder_without_a_queue(tmp_path, capsys):

@@ -70,10 +70,6 @@ from pbrl_gym.errors import ConfigError, FeedbackError
 
 __all__ = ["TrainSpec", "ALGOS", "resume_spec", "saved_spec", "schedule_for", "train"]
 
-"""A ``--teacher web`` run's queue and clip folder (``pbrl_gym.human.teacher.QUEUE_FILE`` and
-``CLIPS_DIR``, named here so that train needs no web extra): ``--overwrite`` removes them too,
-so that a new run never trains on answers given to an earlier one."""
-
 
 class _RunLogger:
     """metrics.jsonl + Rerun + progress-bar postfix, as one agent logger."""

@@ -314,9 +314,13 @@ def preference_config(spec: TrainSpec) -> PreferenceConfig | None:
             "it would train on an untrained reward; expected >= 1 (or --algo sac-true for the "
             "true reward)."
         )
-    # The agent runs the feedback schedule; the env asks only when the agent says so.
-    given.pop("feedback_every", None)
-    return PreferenceConfig(**{**algo.preference, **given})
+    # The agent runs the feedback schedule; the env asks only when the agent says so, and its
+    # "recent" sampler looks back one interval of that schedule.
+    every = given.pop("feedback_every", None) or schedule_for(spec.steps)["feedback_every"]
+    settings = {**algo.preference, **given}
+    if settings.get("sampler") == "recent" and settings.get("recent_window") is None:
+        settings["recent_window"] = every
+    return PreferenceConfig(**settings)
 
 
 def schedule_for(steps: int) -> dict[str, int]:

@@ -19,6 +19,7 @@ from pbrl_gym.env import PreferenceEnv
 from pbrl_gym.errors import (
     ConfigError,
     FeedbackError,
+    FeedbackNotSavedError,
     PbRLError,
     QueryError,
     SpaceError,
@@ -49,5 +50,6 @@ __all__ = [
     "QueryError",
     "FeedbackError",
     "StoreError",
+    "FeedbackNotSavedError",
     "ConfigError",
 ]

@@ -83,6 +83,8 @@ class PreferenceAPI:
         Raises:
             FeedbackError: (a ``ValueError``) on a length mismatch, an unsupported value,
                 segments of another length or feature size, or pairs given feedback before.
+            FeedbackNotSavedError: (a ``StoreError``) The store could not be written; nothing
+                was recorded, and the labels ride on the error to be given again.
         """
         return self.session.give_feedback(batch, labels, teacher)
 
@@ -101,13 +103,19 @@ class PreferenceAPI:
 
         Args:
             n: Pairs to ask (None: ``queries_per_feedback``), fewer when the label budget or
-                the recorded segments run short.
+                the recorded segments run short (``k`` complete segments make at most
+                ``k * (k - 1) / 2`` distinct pairs).
             sampler: As for :meth:`query` (None: the configured one).
 
         Returns:
             The reward model's training info, or None when the budget is spent, fewer than two
             complete segments are recorded, or the round stored no label and none was stored
             before (otherwise the model retrains on the stored pairs).
+
+        Raises:
+            FeedbackNotSavedError: (a ``StoreError``) The store could not be written; nothing
+                of the round was recorded (no label, no budget spent), and the teacher's labels
+                ride on the error: ``give_feedback(err.batch, err.labels, err.teachers)``.
         """
         return self.session.request_feedback(n, sampler)
 
@@ -126,7 +134,9 @@ class PreferenceAPI:
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         """Restore what :meth:`state_dict` returned (recorded segments only from an env with
-        the same number of sub-envs and buffer size).
+        the same number of sub-envs and buffer size). A wrapper with a store keeps the stored
+        labels the state lacks (committed after it was saved), and its ``num_queries`` is at
+        least the store's count.
 
         Raises:
             StoreError: A state saved from an env with other spaces, segment length or reward
@@ -139,8 +149,9 @@ class PreferenceAPI:
 
     def save(self, path: str | os.PathLike[str]) -> None:
         """Write :meth:`state_dict` (the trained reward model, the labelled pairs, the recorded
-        segments) to ``path`` with ``torch.save``, through a temporary file, so a crash never
-        leaves half a file."""
+        segments) to ``path`` with ``torch.save``, through a temporary file flushed to disk
+        (``fsync``) before it replaces ``path``, so neither a crash nor a power loss leaves
+        half a file."""
         folder = os.path.dirname(os.path.abspath(path))
         if not os.path.isdir(folder):
             raise FileNotFoundError(
@@ -181,7 +192,7 @@ def find_preference_env(env: Any) -> PreferenceAPI | None:
     Example:
         >>> import gymnasium as gym
         >>> from pbrl_gym import PreferenceEnv, find_preference_env
-        >>> env = gym.wrappers.ClipAction(PreferenceEnv(gym.make("Pendulum-v1")))
+        >>> env = gym.wrappers.RecordEpisodeStatistics(PreferenceEnv(gym.make("Pendulum-v1")))
         >>> type(find_preference_env(env)).__name__
         'PreferenceEnv'
     """

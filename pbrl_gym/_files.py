@@ -1,4 +1,8 @@
-"""Whole-file writes: a crash mid-write leaves the old file (or none), never half a new one."""
+"""Whole-file writes: a crash mid-write leaves the old file (or none), never half a new one.
+
+The new file's data is flushed to disk (``fsync``) before it replaces the old one, and the
+folder after, so that an OS crash or power loss cannot leave a renamed but empty file either.
+"""
 
 from __future__ import annotations
 
@@ -14,12 +18,24 @@ __all__ = ["replaced", "save_atomic"]
 
 @contextlib.contextmanager
 def replaced(path: str | os.PathLike[str]) -> Iterator[str]:
-    """Yield a temporary path beside ``path`` to write; on success it replaces ``path`` whole,
-    on an error it is removed and ``path`` is left as it was."""
+    """Yield a temporary path beside ``path`` to write; on success its data is flushed to disk
+    and it replaces ``path`` whole (the folder is flushed too), on an error it is removed and
+    ``path`` is left as it was.
+
+    Example:
+        >>> import os, tempfile
+        >>> target = os.path.join(tempfile.mkdtemp(), "notes.txt")
+        >>> with replaced(target) as tmp, open(tmp, "w") as f:
+        ...     _ = f.write("kept whole")
+        >>> open(target).read()
+        'kept whole'
+    """
     tmp = os.fspath(path) + ".tmp"
     try:
         yield tmp
+        _fsync_file(tmp)
         os.replace(tmp, path)
+        _fsync_folder(os.path.dirname(os.path.abspath(path)))
     finally:
         if os.path.exists(tmp):
             os.remove(tmp)
@@ -29,3 +45,23 @@ def save_atomic(state: Any, path: str | os.PathLike[str]) -> None:
     """``torch.save(state, path)`` through a temporary file beside ``path``, then replace it."""
     with replaced(path) as tmp:
         torch.save(state, tmp)
+
+
+def _fsync_file(path: str) -> None:
+    """Flush ``path``'s data to disk (a writer may have closed it without doing so)."""
+    fd = os.open(path, os.O_RDWR)  # Windows' fsync needs a writable handle
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def _fsync_folder(folder: str) -> None:
+    """Flush ``folder``'s entries (the rename) to disk; folders cannot be opened on Windows."""
+    if os.name == "nt":
+        return
+    fd = os.open(folder, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)

@@ -45,7 +45,10 @@ class PreferenceConfig:
     sampler: str = "disagreement"
     """Query sampler: ``disagreement`` (ensemble std of the predicted preference, PEBBLE's),
     ``uniform``, ``entropy``, ``mixed`` (half disagreement, half uniform) or ``recent`` (one
-    segment of each pair from the last ``feedback_every`` steps, ranked by disagreement)."""
+    segment of each pair from the last ``recent_window`` steps, ranked by disagreement)."""
+    recent_window: int | None = None
+    """Steps the ``recent`` sampler looks back for the first segment of each pair; None:
+    ``feedback_every`` (the steps since the last round), or 5000 when that is None too."""
     terminal_segments: bool = True
     """While no labelled pair holds a segment that runs into a terminal state and one has been
     recorded, swap one into each query batch (see ``docs/termination.md``)."""
@@ -128,13 +131,12 @@ class PreferenceConfig:
                 raise ConfigError(
                     f"PreferenceConfig.{name}: expected an int >= {low}; got {value!r}"
                 )
-        if self.feedback_every is not None and (
-            not _is_int(self.feedback_every) or self.feedback_every < 1
-        ):
-            raise ConfigError(
-                f"PreferenceConfig.feedback_every: expected None or an int >= 1; "
-                f"got {self.feedback_every!r}"
-            )
+        for name in ("feedback_every", "recent_window"):
+            value = getattr(self, name)
+            if value is not None and (not _is_int(value) or value < 1):
+                raise ConfigError(
+                    f"PreferenceConfig.{name}: expected None or an int >= 1; got {value!r}"
+                )
         floats = {
             "margin": self.margin, "reward_lr": self.reward_lr,
             "early_stop_accuracy": self.early_stop_accuracy,

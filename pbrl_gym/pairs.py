@@ -35,8 +35,8 @@ import numpy as np
 from pbrl_gym.errors import FeedbackError
 
 __all__ = [
-    "LABELS", "PairBatch", "check_labels", "check_shapes", "check_teachers", "new_pair_ids",
-    "step_features",
+    "LABELS", "PairBatch", "check_labels", "check_shapes", "check_source", "check_teachers",
+    "new_pair_ids", "step_features",
 ]  # fmt: skip
 
 LABELS = (0.0, 0.5, 1.0)
@@ -215,6 +215,28 @@ def check_labels(labels: Any, n: int, who: str) -> np.ndarray:
             "preferred), 1.0 (second), 0.5 (indifferent) or NaN (skip)"
         )
     return out
+
+
+def check_source(batch: Any, source: str, who: str) -> None:
+    """Raise :class:`FeedbackError` unless ``batch`` is a :class:`PairBatch` drawn by the
+    wrapper whose batches carry ``source`` (see :attr:`PairBatch.source`)."""
+    if not isinstance(batch, PairBatch):
+        raise FeedbackError(
+            f"{who}.give_feedback expects the PairBatch returned by query(); "
+            f"got {type(batch).__name__}"
+        )
+    if batch.source != source:
+        made_for = batch.source.rsplit("|", 1)[0] or "(no source)"
+        mine = source.rsplit("|", 1)[0]
+        why = (
+            "another wrapper of the same env"
+            if made_for == mine
+            else f"another env or segment length ({made_for}; this one is {mine})"
+        )
+        raise FeedbackError(
+            f"{who}.give_feedback: this batch was drawn by {why}; label batches "
+            "returned by this wrapper's query()"
+        )
 
 
 def check_shapes(batch: PairBatch, t: int, obs_dim: int, act_dim: int, who: str) -> None:

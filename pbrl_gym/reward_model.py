@@ -29,7 +29,7 @@ import torch
 
 from pbrl_gym.config import PreferenceConfig
 from pbrl_gym.ensemble import EnsembleMLP
-from pbrl_gym.errors import SpaceError, StoreError
+from pbrl_gym.errors import ConfigError, FeedbackError, NonFiniteError, SpaceError, StoreError
 from pbrl_gym.inference import EnsembleInference
 from pbrl_gym.losses import pmr_loss, pseudo_label_loss
 from pbrl_gym.pairs import PairBatch, step_features
@@ -248,14 +248,16 @@ class RewardModel:
             ``pseudo_labelled``, the share of unlabelled pairs that got a label in the last epoch.
 
         Raises:
-            ValueError: No pairs, an unlabelled pair, ``crop_steps`` not shorter than the
-                segments, or missing or misshapen ``unlabelled`` pairs.
+            FeedbackError: (a ``ValueError``) No pairs, an unlabelled pair, or misshapen
+                ``unlabelled`` pairs.
+            ConfigError: (a ``ValueError``) ``crop_steps`` not shorter than the segments, or
+                no ``unlabelled`` pairs while ``config.pseudo_label_threshold`` is set.
         """
         n = len(pairs)
         if n == 0:
-            raise ValueError("RewardModel.train needs at least one preference pair; got 0")
+            raise FeedbackError("RewardModel.train needs at least one preference pair; got 0")
         if np.isnan(pairs.labels).any():
-            raise ValueError(
+            raise FeedbackError(
                 "RewardModel.train: every pair needs a label; got "
                 f"{int(np.isnan(pairs.labels).sum())} unlabelled (NaN) of {n}"
             )
@@ -266,7 +268,7 @@ class RewardModel:
         epochs = cfg.reward_updates if epochs is None else int(epochs)
         t = x0.shape[1]
         if cfg.crop_steps >= t:
-            raise ValueError(
+            raise ConfigError(
                 f"RewardModel.train: crop_steps={cfg.crop_steps} leaves nothing of segments of "
                 f"{t} steps; use crop_steps < {t}"
             )
@@ -354,14 +356,14 @@ class RewardModel:
         self, unlabelled: tuple[np.ndarray, np.ndarray] | None, t: int
     ) -> tuple[torch.Tensor, torch.Tensor]:
         if unlabelled is None:
-            raise ValueError(
+            raise ConfigError(
                 "RewardModel.train: config.pseudo_label_threshold is set, so it needs "
                 "unlabelled=(x0, x1) segment pairs to pseudo-label; got None"
             )
         u0, u1 = (torch.as_tensor(np.asarray(u, np.float32)) for u in unlabelled)
         want = (t, self.in_dim)
         if u0.dim() != 3 or u0.shape != u1.shape or tuple(u0.shape[1:]) != want or not len(u0):
-            raise ValueError(
+            raise FeedbackError(
                 f"RewardModel.train: unlabelled pairs must be two (U, {t}, {self.in_dim}) "
                 f"tensors with U >= 1; got shapes {tuple(u0.shape)} and {tuple(u1.shape)}"
             )
@@ -383,8 +385,9 @@ class RewardModel:
             The norm of ``loss``'s gradient over all the ensemble's weights.
 
         Raises:
-            FloatingPointError: If the loss or its gradient holds NaN or inf; the weights are
-                left unchanged (a step would turn every learned reward into NaN).
+            NonFiniteError: (a ``FloatingPointError``) If the loss or its gradient holds NaN
+                or inf; the weights are left unchanged (a step would turn every learned reward
+                into NaN).
         """
         self.optimizer.zero_grad(set_to_none=True)
         loss.backward()
@@ -392,7 +395,7 @@ class RewardModel:
         norms = torch.stack(torch._foreach_norm(grads)) if grads else torch.zeros(1)
         if not (torch.isfinite(loss).all() and torch.isfinite(norms).all()):
             self.optimizer.zero_grad(set_to_none=True)
-            raise FloatingPointError(
+            raise NonFiniteError(
                 f"RewardModel.step_on: expected a finite loss and gradient; got loss "
                 f"{float(loss.detach().sum())} and non-finite gradients in "
                 f"{int((~torch.isfinite(norms)).sum())} of {len(grads)} weight tensors. The "

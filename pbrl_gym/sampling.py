@@ -9,7 +9,7 @@ the first ``n`` in their random order, the uncertainty-based samplers (PEBBLE, L
 (``"disagreement"``) and the rest with candidates drawn at random from the remaining ones, so a
 batch holds both the pairs the ensemble argues about and a random view of the segment store.
 ``"recent"`` draws the first segment of every candidate from the segments that start in the last
-``feedback_every`` steps (5000 without an automatic schedule: the current policy's behaviour)
+``recent_window`` steps (None: ``feedback_every``, else 5000; the current policy's behaviour)
 and the second from the whole store, then keeps the most disputed candidates as
 ``"disagreement"`` does. Every pair then compares how the agent behaves now with something else
 it has done.
@@ -78,7 +78,7 @@ def pick_candidates(scores: np.ndarray, n: int, n_random: int) -> np.ndarray:
         [1, 3, 0]
     """
     if not 0 <= n_random <= n <= scores.shape[0]:
-        raise ValueError(
+        raise ConfigError(
             f"pick_candidates: expected 0 <= n_random <= n <= {scores.shape[0]} candidates; "
             f"got n={n}, n_random={n_random}"
         )

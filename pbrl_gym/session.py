@@ -20,8 +20,22 @@ from gymnasium import spaces
 
 from pbrl_gym.arguments import check_arguments, is_count
 from pbrl_gym.config import PreferenceConfig
-from pbrl_gym.errors import ConfigError, FeedbackError, QueryError, SpaceError, StoreError
-from pbrl_gym.pairs import PairBatch, check_labels, check_shapes, check_teachers, step_features
+from pbrl_gym.errors import (
+    ConfigError,
+    FeedbackError,
+    FeedbackNotSavedError,
+    QueryError,
+    SpaceError,
+    StoreError,
+)
+from pbrl_gym.pairs import (
+    PairBatch,
+    check_labels,
+    check_shapes,
+    check_source,
+    check_teachers,
+    step_features,
+)
 from pbrl_gym.reward_model import RewardModel
 from pbrl_gym.sampling import (
     RECENT_FIRST,
@@ -32,6 +46,7 @@ from pbrl_gym.sampling import (
     repeated_pairs,
 )
 from pbrl_gym.segments import SegmentBuffer, Segments
+from pbrl_gym.session_state import load_session_state, session_state
 from pbrl_gym.spaces import FeatureEncoder, check_supported, space_signature
 from pbrl_gym.store import PreferenceStore
 from pbrl_gym.teachers import Teacher
@@ -40,8 +55,8 @@ __all__ = ["PreferenceSession"]
 
 RewardCallback = Callable[[dict[str, float]], None]
 DEFAULT_RECENT_STEPS = 5000
-"""Window of the ``"recent"`` sampler's first segments without an automatic feedback schedule
-(with one, the window is ``feedback_every``)."""
+"""Window of the ``"recent"`` sampler's first segments when neither ``recent_window`` nor
+``feedback_every`` is set."""
 
 _EPISODES_BEFORE_FIT_WARNING = 5
 MAX_PAIRS_PER_QUERY = 10_000
@@ -84,12 +99,14 @@ class PreferenceSession:
         self._terminal_rng = np.random.default_rng(None if seed is None else (seed, 1))
         signature = space_signature(observation_space, action_space)
         self.signature = signature
-        """Both spaces as text (:func:`~pbrl_gym.spaces.space_signature`)."""
+        """Both spaces as text (:func:`~pbrl_gym.spaces.space_signature`; it also matches the
+        texts of earlier versions)."""
         self.source = f"{signature}|T={config.segment_length}|{uuid.uuid4().hex}"
         """What this session's query batches carry as :attr:`PairBatch.source`."""
         self._callbacks: list[RewardCallback] = []
         self._pairs: list[PairBatch] = []
         self._asked: set[int] = set()
+        self._unsaved: set[int] = set()  # pair ids of rounds whose labels the store refused
         self.num_queries = 0
         self._since_feedback = 0
         self._due = False
@@ -106,10 +123,8 @@ class PreferenceSession:
                 config.segment_length,
             )
             restored = self.store.load()
-            recorded = self.store.recorded_queries()  # skipped pairs counted; None: older store
-            if recorded is None and not len(restored):
-                self.store.record_queries(0)  # a new store: every round's count goes in it
-            self.num_queries = len(restored) if recorded is None else recorded
+            recorded = self.store.recorded_queries()  # every writer's rounds, skipped pairs too
+            self.num_queries = len(restored) if recorded is None else recorded  # None: older
             if len(restored):
                 self._pairs.append(restored)
                 self.train_reward()
@@ -128,6 +143,13 @@ class PreferenceSession:
     def feedback_every(self) -> int | None:
         """Env steps between automatic rounds (None: none)."""
         return self.config.feedback_every
+
+    @property
+    def recent_window(self) -> int:
+        """Steps the ``"recent"`` sampler looks back for each pair's first segment:
+        ``recent_window``, else ``feedback_every``, else :data:`DEFAULT_RECENT_STEPS`."""
+        cfg = self.config
+        return cfg.recent_window or cfg.feedback_every or DEFAULT_RECENT_STEPS
 
     @property
     def max_feedback(self) -> int:
@@ -190,8 +212,8 @@ class PreferenceSession:
             self._since_feedback -= self.feedback_every
             self._due = True
         if self._due and self.num_queries < self.max_feedback:
-            if self.segments.num_valid_starts() == 0:
-                return None  # retried on the next step
+            if self.segments.num_valid_starts() < 2:
+                return None  # no pair yet: retried on the next step
             self._due = False
             return self.request_feedback()
         self._due = False
@@ -236,7 +258,7 @@ class PreferenceSession:
         both = None if window is None else self.segments.total_steps - int(window)
         since = both
         if name in RECENT_FIRST and both is None:
-            since = self.segments.total_steps - (self.feedback_every or DEFAULT_RECENT_STEPS)
+            since = self.segments.total_steps - self.recent_window
         seg0 = self.segments.sample(m, self.rng, since=since)
         seg1 = self.segments.sample(m, self.rng, since=both)
         if score is None:
@@ -248,7 +270,7 @@ class PreferenceSession:
         # A segment compared with itself, or a pair drawn twice, teaches nothing: rank last.
         scores = np.where(repeated_pairs(seg0.ids, seg1.ids), -np.inf, scores)
         top = pick_candidates(scores, n, n_random=int(n * UNIFORM_SHARE[name]))
-        seg1, top1 = self._with_a_terminal_segment(seg0, seg1, top)
+        seg1, top1 = self._with_a_terminal_segment(seg0, seg1, top, both)
         return PairBatch.new(
             obs0=seg0.obs[top], act0=seg0.act[top], absorbing0=seg0.absorbing[top],
             true_rewards0=seg0.true_rewards[top],
@@ -258,21 +280,26 @@ class PreferenceSession:
         )  # fmt: skip
 
     def _with_a_terminal_segment(
-        self, seg0: Segments, seg1: Segments, top: np.ndarray
+        self, seg0: Segments, seg1: Segments, top: np.ndarray, since: int | None
     ) -> tuple[Segments, np.ndarray]:
         """Second segments and their indices, so that the labelled pairs come to hold a segment
         that reaches a terminal state as soon as one was recorded: the absorbing state's learned
         value (the reward of "the episode ended") is otherwise fixed by nothing the teacher said.
         While no stored pair and no pair of this batch holds one, the last pair's second segment
-        is swapped for a terminal one (drawn with a generator of its own, so that queries that
-        need no swap are as they would be without this rule)."""
+        is swapped for a terminal one that starts at or after step ``since`` (the query's
+        window; none there: no swap). It is drawn with a generator of its own, so that queries
+        that need no swap are as they would be without this rule. Being terminal, it is none of
+        the batch's segments, so the swap makes neither a pair of a segment with itself nor a
+        repeated pair."""
         if not self.config.terminal_segments or self._has_terminal_label:
             return seg1, top
         if seg0.absorbing[top].any() or seg1.absorbing[top].any():
             return seg1, top
         if self.segments.num_terminal_starts() == 0:
             return seg1, top
-        extra = self.segments.sample(1, self._terminal_rng, terminal=True)
+        extra = self.segments.sample(1, self._terminal_rng, since=since, terminal=True)
+        if not extra.absorbing.any():  # no terminal segment in the window: `sample` fell back
+            return seg1, top
         joined = Segments(*(np.concatenate((a, b)) for a, b in zip(
             (seg1.obs, seg1.act, seg1.absorbing, seg1.true_rewards, seg1.ids),
             (extra.obs, extra.act, extra.absorbing, extra.true_rewards, extra.ids),
@@ -287,24 +314,23 @@ class PreferenceSession:
     ) -> int:
         """Store labels for ``batch`` given by ``teacher`` (one name, or one per pair); returns
         how many were stored (NaN ones are skipped). Nothing is recorded as asked unless the
-        labels reached the store (when there is one)."""
-        if not isinstance(batch, PairBatch):
-            raise FeedbackError(
-                f"{self.who}.give_feedback expects the PairBatch returned by query(); "
-                f"got {type(batch).__name__}"
-            )
-        if batch.source != self.source:
-            made_for = batch.source.rsplit("|", 1)[0] or "(no source)"
-            mine = self.source.rsplit("|", 1)[0]
-            why = (
-                "another wrapper of the same env"
-                if made_for == mine
-                else f"another env or segment length ({made_for}; this one is {mine})"
-            )
-            raise FeedbackError(
-                f"{self.who}.give_feedback: this batch was drawn by {why}; label batches "
-                "returned by this wrapper's query()"
-            )
+        labels reached the store (when there is one).
+
+        Raises:
+            FeedbackError: Labels or teacher names that do not fit the batch, a batch of
+                another wrapper or env, or pairs given feedback before.
+            FeedbackNotSavedError: The store could not be written; nothing was recorded, and
+                the labels ride on the error to be given again.
+        """
+        lab, names = self._check_feedback(batch, labels, teacher)
+        asked = len(self._unsaved.intersection(batch.ids.tolist()))  # of a round not saved
+        return self._record(batch, lab, names, asked)
+
+    def _check_feedback(
+        self, batch: PairBatch, labels: Any, teacher: str | Sequence[str]
+    ) -> tuple[np.ndarray, str | tuple[str, ...]]:
+        """The labels as ``(n,)`` floats and the teacher name(s), or a FeedbackError."""
+        check_source(batch, self.source, self.who)
         enc = self.encoder
         check_shapes(batch, self.segment_length, enc.obs_dim, enc.act_dim, self.who)
         lab = check_labels(labels, len(batch), self.who)
@@ -314,20 +340,39 @@ class PreferenceSession:
                 f"{self.who}.give_feedback: {len(done)} of these pairs were already given feedback "
                 "(labelled, or skipped with NaN); each pair takes feedback once. Query new pairs."
             )
-        names = check_teachers(teacher, len(batch), self.who)
+        return lab, check_teachers(teacher, len(batch), self.who)
+
+    def _record(
+        self, batch: PairBatch, lab: np.ndarray, names: str | tuple[str, ...], asked: int
+    ) -> int:
+        """Keep the labelled (non-NaN) pairs and count ``asked`` pairs against the budget:
+        committed to the store first, in one transaction, so that either both are recorded or
+        neither is."""
         keep = ~np.isnan(lab)
-        if not keep.any():
-            self._asked.update(batch.ids.tolist())
-            return 0
         kept = (
             names if isinstance(names, str) else [n for n, k in zip(names, keep, strict=True) if k]
         )
         sub = batch.select(keep).labelled(lab[keep], kept, time.time())
-        if self.store is not None:
-            self.store.add(sub)  # raises before anything is recorded here
-        self._asked.update(batch.ids.tolist())
-        self._pairs.append(sub)
-        return int(keep.sum())
+        if self.store is not None and (len(sub) or asked):
+            try:
+                self.store.add(sub, asked=asked)
+            except StoreError as exc:
+                raise FeedbackNotSavedError(
+                    f"{self.who}: the labels of {len(batch)} pairs could not be saved ({exc}). "
+                    "Nothing was recorded and no budget spent; the labels are kept on this "
+                    "error: give them again with env.give_feedback(err.batch, err.labels, "
+                    "err.teachers) once the store can be written.",
+                    batch,
+                    lab,
+                    names,
+                ) from exc
+        ids = batch.ids.tolist()
+        self._asked.update(ids)
+        self._unsaved.difference_update(ids)
+        self.num_queries += asked
+        if len(sub):
+            self._pairs.append(sub)
+        return len(sub)
 
     def pairs(self) -> PairBatch:
         """All stored pairs (restored ones first)."""
@@ -390,6 +435,10 @@ class PreferenceSession:
         Returns:
             The training info, or None when the label budget is spent, fewer than two complete
             segments are recorded, or the round stored no label and none was stored before.
+
+        Raises:
+            FeedbackNotSavedError: The store could not be written; nothing of the round was
+                recorded, and its labels ride on the error to be given again.
         """
         if self.teacher is None:
             raise ConfigError(
@@ -401,8 +450,10 @@ class PreferenceSession:
                 f"{self.who}.request_feedback(n): expected None or an int n >= 1; got {n!r}"
             )
         budget = self.max_feedback - self.num_queries
-        k = min(n or self.config.queries_per_feedback, budget, self.segments.num_valid_starts())
-        if k <= 0 or self.segments.num_valid_starts() < 2:
+        available = self.segments.num_valid_starts()
+        distinct = available * (available - 1) // 2  # pairs of two different segments
+        k = min(n or self.config.queries_per_feedback, budget, distinct)
+        if k <= 0:
             return None
         batch = self.query(k, sampler, window)
         labels = self.teacher.label(batch)
@@ -411,13 +462,15 @@ class PreferenceSession:
                 f"{self.who}.request_feedback: the teacher {type(self.teacher).__name__}.label() "
                 f"returned labels of shape {np.shape(labels)} for {k} pairs; expected ({k},)"
             )
-        self.num_queries += k
-        if self.store is not None:
-            self.store.record_queries(self.num_queries)
         names = getattr(self.teacher, "pair_names", None)  # one per pair (the web teacher's)
         if names is None or len(names) != len(batch):
             names = getattr(self.teacher, "name", "teacher")
-        stored = self.give_feedback(batch, labels, names)
+        lab, names = self._check_feedback(batch, labels, names)
+        try:
+            stored = self._record(batch, lab, names, asked=k)
+        except FeedbackNotSavedError:
+            self._unsaved.update(batch.ids.tolist())  # given again, they spend the budget
+            raise
         if stored == 0 and self.num_feedback == 0:
             return None
         return self.train_reward()
@@ -430,68 +483,9 @@ class PreferenceSession:
     # ------------------------------------------------------------------ checkpoints
     def state_dict(self) -> dict[str, Any]:
         """Reward model, labelled pairs, recorded segments, counters and RNG state."""
-        pairs = self.pairs()
-        return {
-            "spaces": self.signature,
-            "segment_length": self.config.segment_length,
-            "reward_model": self.reward_model.state_dict(),
-            "pairs": {k: v for k, v in vars(pairs).items() if k != "source"},
-            "num_queries": self.num_queries,
-            "asked": sorted(self._asked),
-            "since_feedback": self._since_feedback,
-            "rng": self.rng.bit_generator.state,
-            "terminal_rng": self._terminal_rng.bit_generator.state,
-            "segments": self.segments.state_dict(),
-        }
+        return session_state(self)
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
-        """Restore what :meth:`state_dict` returned (pairs replace the current ones).
-
-        The recorded segments are restored when the saved env had the same number of sub-envs
-        and buffer size; otherwise (a single env's state loaded into a vector env, say) this
-        env keeps its own, and the reward model, labels and counters move over.
-
-        Raises:
-            StoreError: If the state was saved from an env with other spaces, another
-                segment length or another reward ensemble; nothing is changed then.
-        """
-        needed = ("reward_model", "pairs", "asked", "num_queries", "since_feedback", "rng",
-                  "terminal_rng")  # fmt: skip
-        missing = [k for k in needed if k not in state] if isinstance(state, dict) else needed
-        if missing:
-            what = sorted(state)[:8] if isinstance(state, dict) else type(state).__name__
-            raise StoreError(
-                f"{self.who}.load_state_dict: expected a state written by state_dict() or save(); "
-                f"got {what}, without {list(missing)}."
-            )
-        saved = (state.get("spaces", self.signature), state.get("segment_length"))
-        if saved[0] != self.signature or saved[1] not in (None, self.config.segment_length):
-            raise StoreError(
-                f"{self.who}.load_state_dict: the state was saved from an env with "
-                f"{saved[0]} and segment_length={saved[1]}; this env has {self.signature} and "
-                f"segment_length={self.config.segment_length}. Load it into an env with the "
-                "same spaces and segment length."
-            )
-        try:
-            pairs = PairBatch(**state["pairs"])  # before anything changes
-        except (TypeError, ValueError) as exc:
-            raise StoreError(
-                f"{self.who}.load_state_dict: the state's pairs are damaged ({exc}); expected "
-                "a state written by state_dict() or save()."
-            ) from None
-        self.reward_model.load_state_dict(state["reward_model"])
-        self._pairs = [pairs] if len(pairs) else []
-        self._asked = set(state["asked"])
-        self.num_queries = int(state["num_queries"])
-        self._since_feedback = int(state["since_feedback"])
-        self.rng.bit_generator.state = state["rng"]
-        self._terminal_rng.bit_generator.state = state["terminal_rng"]
-        saved = state.get("segments")
-        if saved is None:  # a checkpoint written before segments were saved
-            warnings.warn(
-                f"{self.who}.load_state_dict: the checkpoint holds no recorded segments; queries "
-                "draw only from the steps recorded after loading it",
-                stacklevel=2,
-            )
-        elif self.segments.same_layout(saved):
-            self.segments.load_state_dict(saved)
+        """Restore what :meth:`state_dict` returned (see
+        :func:`~pbrl_gym.session_state.load_session_state`)."""
+        load_session_state(self, state)

@@ -8,8 +8,9 @@ The reward model consumes one flat vector per step. Observations may be ``Box`` 
 
 from __future__ import annotations
 
+import hashlib
 import math
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -18,7 +19,7 @@ from gymnasium import spaces
 
 from pbrl_gym.errors import SpaceError
 
-__all__ = ["FeatureEncoder", "check_supported", "space_signature"]
+__all__ = ["FeatureEncoder", "SpaceSignature", "check_supported", "space_signature"]
 
 _OBS_SUPPORTED = "Box, Discrete, or a Dict/Tuple of Box and Discrete"
 _ACT_SUPPORTED = "Box or Discrete"
@@ -55,9 +56,102 @@ def check_supported(observation_space: spaces.Space, action_space: spaces.Space,
         )
 
 
-def space_signature(observation_space: spaces.Space, action_space: spaces.Space) -> str:
-    """A stable text description of both spaces, used to match a store to an env."""
-    return f"observation_space={observation_space!r}; action_space={action_space!r}"
+class SpaceSignature(str):
+    """The text of :func:`space_signature`, which also carries the texts the same spaces had
+    before (``repr`` of the spaces), so that stores and checkpoints written then still match.
+
+    Example:
+        >>> import gymnasium as gym
+        >>> sig = space_signature(gym.spaces.Box(-1, 1, (2,)), gym.spaces.Discrete(3))
+        >>> sig
+        'observation_space=Box(-1.0, 1.0, (2,), float32); action_space=Discrete(3)'
+        >>> sig.matches("observation_space=Box(-1.0, 1.0, (2,), float32); action_space=Discrete(3)")
+        True
+    """
+
+    legacy: tuple[str, ...]
+    """Older texts of the same spaces, accepted by :meth:`matches`."""
+
+    def __new__(cls, text: str, legacy: tuple[str, ...] = ()) -> SpaceSignature:
+        self = super().__new__(cls, text)
+        self.legacy = tuple(dict.fromkeys(t for t in legacy if t != text))
+        return self
+
+    def matches(self, other: object) -> bool:
+        """Whether ``other`` (a stored signature) describes these spaces."""
+        return other == str(self) or other in self.legacy
+
+
+def space_signature(observation_space: spaces.Space, action_space: spaces.Space) -> SpaceSignature:
+    """A canonical text description of both spaces, used to match a store or a checkpoint to an
+    env.
+
+    It is built from each space's type, shape, dtype, ``n`` and ``start``, and its bounds written
+    exactly (``repr`` of each value, or of the one value when all are equal; a hash of their
+    bytes for more than 32 values), so it does not depend on NumPy's print options
+    (``np.set_printoptions``). Its :attr:`~SpaceSignature.legacy` holds the ``repr(space)``
+    texts that earlier versions wrote, which stores and checkpoints still accept.
+    """
+    both = (observation_space, action_space)
+    legacy = [_describe(repr, *both)]
+    with np.printoptions(**_NUMPY_PRINT_DEFAULTS):
+        legacy.append(_describe(_legacy, *both))
+    return SpaceSignature(_describe(_canonical, *both), tuple(legacy))
+
+
+def _describe(text: Callable[[spaces.Space], str], obs: spaces.Space, act: spaces.Space) -> str:
+    return f"observation_space={text(obs)}; action_space={text(act)}"
+
+
+_NUMPY_PRINT_DEFAULTS: dict[str, Any] = {
+    "edgeitems": 3, "threshold": 1000, "floatmode": "maxprec", "precision": 8, "suppress": False,
+    "linewidth": 75, "nanstr": "nan", "infstr": "inf", "sign": "-", "formatter": None,
+    "legacy": False,
+}  # fmt: skip
+_MOST_LISTED_BOUNDS = 32
+
+
+def _canonical(space: spaces.Space) -> str:
+    if isinstance(space, spaces.Box):
+        return f"Box({_bound(space.low)}, {_bound(space.high)}, {space.shape}, {space.dtype})"
+    if isinstance(space, spaces.Discrete):
+        start = f", start={int(space.start)}" if int(space.start) != 0 else ""
+        return f"Discrete({int(space.n)}{start})"
+    if isinstance(space, spaces.Dict):
+        return "Dict(" + ", ".join(f"{k!r}: {_canonical(s)}" for k, s in space.spaces.items()) + ")"
+    if isinstance(space, spaces.Tuple):
+        return "Tuple(" + ", ".join(_canonical(s) for s in space.spaces) + ")"
+    return repr(space)  # unsupported spaces are refused before a signature is needed
+
+
+def _bound(values: np.ndarray) -> str:
+    """Exact text of a Box bound: one value when uniform, else the list, else a hash."""
+    flat = np.asarray(values).reshape(-1)
+    if flat.size and (flat == flat[0]).all():
+        return repr(flat[0].item())
+    if flat.size <= _MOST_LISTED_BOUNDS:
+        return "[" + ", ".join(repr(v.item()) for v in flat) + "]"
+    data = np.ascontiguousarray(values, dtype=values.dtype.newbyteorder("<")).tobytes()
+    return f"sha256:{hashlib.sha256(data).hexdigest()[:16]}"
+
+
+def _legacy(space: spaces.Space) -> str:
+    """``repr(space)`` as Gymnasium writes it under the current print options (the signature of
+    earlier versions)."""
+    if isinstance(space, spaces.Box):
+        return f"Box({_short(space.low)}, {_short(space.high)}, {space.shape}, {space.dtype})"
+    if isinstance(space, spaces.Dict):
+        return "Dict(" + ", ".join(f"{k!r}: {_legacy(s)}" for k, s in space.spaces.items()) + ")"
+    if isinstance(space, spaces.Tuple):
+        return "Tuple(" + ", ".join(_legacy(s) for s in space.spaces) + ")"
+    return repr(space)
+
+
+def _short(arr: np.ndarray) -> str:
+    """Gymnasium's ``array_short_repr``."""
+    if arr.size != 0 and np.min(arr) == np.max(arr):
+        return str(np.min(arr))
+    return str(arr)
 
 
 @dataclass(frozen=True)
@@ -134,11 +228,24 @@ def _unbounded(space: spaces.Space) -> np.ndarray:
 _BYTE = 1.0 / 255.0
 
 
+def _as_float32(x: Any, space: spaces.Box, what: str) -> np.ndarray:
+    """``x`` as a float32 array, or a :class:`SpaceError` naming ``space`` (for strings, None,
+    ragged lists: NumPy's own errors would not say which space was expected)."""
+    try:
+        if x is None:  # NumPy would make it NaN
+            raise TypeError
+        return np.asarray(x, dtype=np.float32)
+    except (TypeError, ValueError):
+        raise SpaceError(
+            f"expected {what} for {space!r}; got {type(x).__name__} {x!r:.60}"
+        ) from None
+
+
 def _encode_one(space: spaces.Space, x: Any) -> np.ndarray:
     if isinstance(space, spaces.Box):
         if isinstance(x, Mapping):
             raise SpaceError(f"expected an array for {space!r}; got a dict with keys {list(x)}")
-        arr = np.asarray(x, dtype=np.float32).reshape(-1)
+        arr = _as_float32(x, space, "numbers").reshape(-1)
         if arr.shape[0] != math.prod(space.shape):
             raise SpaceError(
                 f"expected one value of shape {space.shape} for {space!r}; got "
@@ -169,7 +276,7 @@ def _batch_of_one(x: Any) -> Any:
 
 def _encode(space: spaces.Space, x: Any, what: str) -> np.ndarray:
     if isinstance(space, spaces.Box):
-        arr = np.asarray(x, dtype=np.float32)
+        arr = _as_float32(x, space, f"a batch of numeric {what}s")
         if arr.shape[1:] != space.shape:
             raise SpaceError(
                 f"expected a batch of {what}s of shape (B, {', '.join(map(str, space.shape))}); "

@@ -5,8 +5,13 @@ committed (``synchronous=FULL``) before :meth:`PreferenceStore.add` returns, so 
 right after a label was acknowledged loses nothing. Pair ids are random 63-bit integers
 (:func:`pbrl_gym.pairs.new_pair_ids`), so any number of wrappers and processes can write to one
 store at once; SQLite's write lock serialises their transactions (each waits up to
-``timeout`` seconds for another's). A store remembers the spaces and segment length it was made
-for and refuses an env that differs. It is checked with ``PRAGMA quick_check`` when opened; a
+``timeout`` seconds for another's), and a lock serialises the calls of threads sharing one
+:class:`PreferenceStore`, so it may be used from any thread. Each write adds the pairs asked
+with it to the store's count (:meth:`PreferenceStore.recorded_queries`) in the same transaction,
+so writers sharing a store never overwrite each other's count. A store remembers the spaces and
+segment length it was made for and refuses an env that differs; a file that is not a store (an
+SQLite database of another program, say) is refused before anything in it changes. It is
+checked with ``PRAGMA quick_check`` when opened; a
 file that cannot be written (read-only file or folder) is opened read-only, so its labels can
 still be restored, and adding to it raises :class:`~pbrl_gym.StoreError` (a schema-1 store of
 an earlier pbrl-gym must be opened writable once, to be upgraded).
@@ -23,6 +28,7 @@ from __future__ import annotations
 
 import os
 import sqlite3
+import threading
 import warnings
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -33,6 +39,7 @@ import numpy as np
 
 from pbrl_gym.errors import StoreError
 from pbrl_gym.pairs import PairBatch
+from pbrl_gym.spaces import SpaceSignature
 
 __all__ = ["PreferenceStore"]
 
@@ -47,6 +54,8 @@ _CREATE_PAIRS = (
     "id INTEGER UNIQUE NOT NULL, created REAL, teacher TEXT, label REAL, seg0 INTEGER, "
     "seg1 INTEGER, " + ", ".join(f"{a} BLOB" for a in _ARRAYS) + ")"
 )
+_CREATE_META = "CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT)"
+_STORE_TABLES = {"meta", "pairs", "sqlite_sequence"}
 
 
 class PreferenceStore:
@@ -54,15 +63,16 @@ class PreferenceStore:
 
     Args:
         path: File to create or open.
-        signature: Text describing the env's spaces (see :func:`pbrl_gym.spaces.space_signature`).
+        signature: Text describing the env's spaces (see :func:`pbrl_gym.spaces.space_signature`;
+            a :class:`~pbrl_gym.spaces.SpaceSignature` also accepts the older texts it carries).
         obs_dim: Observation feature length.
         act_dim: Action feature length.
         segment_length: Steps per segment.
         timeout: Seconds to wait for another writer's transaction.
 
     Raises:
-        StoreError: If the file is not a readable store, is damaged, or was made for other spaces
-            or another segment length.
+        StoreError: If the file is not a readable store (an SQLite file of another program is
+            left unchanged), is damaged, or was made for other spaces or another segment length.
     """
 
     def __init__(
@@ -78,22 +88,24 @@ class PreferenceStore:
         self.obs_dim, self.act_dim, self.segment_length = obs_dim, act_dim, segment_length
         self.read_only = False
         self._conn: sqlite3.Connection | None = None
+        self._lock = threading.RLock()
         meta = {
             "schema": _SCHEMA_VERSION,
-            "signature": signature,
+            "signature": str(signature),
             "obs_dim": str(obs_dim),
             "act_dim": str(act_dim),
             "segment_length": str(segment_length),
         }
+        accepted = signature.legacy if isinstance(signature, SpaceSignature) else ()
         try:
             self._open(timeout)
             with self._errors("open"):
                 self._check_integrity()
-                found = dict(self._db.execute("SELECT key, value FROM meta").fetchall())
+                found = self._read_meta()
+                if not self.read_only:
+                    self._conn_for_writing()
                 if not found and not self.read_only:
-                    with self._transaction():
-                        self._db.executemany("INSERT INTO meta VALUES (?, ?)", list(meta.items()))
-                    found = meta
+                    found = self._create(meta)
                 elif found.get("schema") == "1" and not self.read_only:
                     self._migrate_v1()
                     found["schema"] = _SCHEMA_VERSION
@@ -103,7 +115,12 @@ class PreferenceStore:
                         "(schema 1) and is read-only, so it cannot be upgraded in place; make "
                         "it writable once, or open a writable copy (the labels are kept)"
                     )
-            self._check_meta(found, meta)
+            self._check_meta(found, meta, accepted)
+            if "num_queries" not in found and not self.read_only:
+                with self._errors("open"), self._transaction():  # a store of an earlier version
+                    self._db.execute(
+                        "INSERT OR IGNORE INTO meta SELECT 'num_queries', COUNT(*) FROM pairs"
+                    )
         except BaseException:
             self.close()
             raise
@@ -127,27 +144,70 @@ class PreferenceStore:
                 )
         with self._errors("open"):
             if writable:
-                self._conn = sqlite3.connect(str(p), isolation_level=None, timeout=timeout)
-                self._conn.execute("PRAGMA journal_mode=WAL")
-                self._conn.execute("PRAGMA synchronous=FULL")
-                self._conn.execute(
-                    "CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT)"
+                self._conn = sqlite3.connect(
+                    str(p), isolation_level=None, timeout=timeout, check_same_thread=False
                 )
-                self._conn.execute(_CREATE_PAIRS)
             else:
                 self.read_only = True
                 # mode=ro reads a pending write-ahead log too; a read-only folder cannot hold
                 # the log's shared-memory file, and then only immutable=1 opens the file.
                 base = p.resolve().as_uri()
                 try:
-                    self._conn = sqlite3.connect(f"{base}?mode=ro", uri=True, isolation_level=None)
+                    self._conn = sqlite3.connect(
+                        f"{base}?mode=ro", uri=True, isolation_level=None, check_same_thread=False
+                    )
                     self._conn.execute("SELECT COUNT(*) FROM sqlite_master").fetchone()
                 except sqlite3.OperationalError:
                     if self._conn is not None:
                         self._conn.close()
                     self._conn = sqlite3.connect(
-                        f"{base}?mode=ro&immutable=1", uri=True, isolation_level=None
+                        f"{base}?mode=ro&immutable=1",
+                        uri=True,
+                        isolation_level=None,
+                        check_same_thread=False,
                     )
+
+    def _read_meta(self) -> dict[str, str]:
+        """The store's metadata; ``{}`` for a new (empty) file. Reads only, so that a file of
+        another program is refused before anything in it changes."""
+        tables = {
+            r[0] for r in self._db.execute("SELECT name FROM sqlite_master WHERE type='table'")
+        }
+        found: dict[str, str] = {}
+        if "meta" in tables:
+            found = dict(self._db.execute("SELECT key, value FROM meta").fetchall())
+        if "schema" in found:
+            return found
+        # No store metadata: a new file, or one whose creation by an earlier version stopped
+        # before its metadata was written (empty tables of a store only).
+        empty = tables <= _STORE_TABLES and not found
+        if empty and "pairs" in tables:
+            empty = self._db.execute("SELECT COUNT(*) FROM pairs").fetchone()[0] == 0
+        if not empty:
+            raise StoreError(
+                f"preference store {self.path} is an SQLite file of another kind (tables: "
+                f"{', '.join(sorted(tables)) or 'none'}; expected a pbrl-gym store with a meta "
+                "table holding its schema); it was left unchanged. Choose another store path."
+            )
+        return {}
+
+    def _conn_for_writing(self) -> None:
+        """Write-ahead log and fully synchronous commits (the file is known to be a store)."""
+        self._db.execute("PRAGMA journal_mode=WAL")
+        self._db.execute("PRAGMA synchronous=FULL")
+
+    def _create(self, meta: dict[str, str]) -> dict[str, str]:
+        """Make the tables and write ``meta`` in one transaction; the metadata found instead
+        when another process created the store first."""
+        with self._transaction():
+            self._db.execute(_CREATE_META)
+            self._db.execute(_CREATE_PAIRS)
+            found = dict(self._db.execute("SELECT key, value FROM meta").fetchall())
+            if found:
+                return found
+            rows = [*meta.items(), ("num_queries", "0")]
+            self._db.executemany("INSERT INTO meta VALUES (?, ?)", rows)
+        return {**meta, "num_queries": "0"}
 
     def _check_integrity(self) -> None:
         rows = self._db.execute("PRAGMA quick_check").fetchall()
@@ -158,12 +218,16 @@ class PreferenceStore:
                 "restore it from a copy, or export what `sqlite3 FILE .recover` gives"
             )
 
-    def _check_meta(self, found: dict[str, str], meta: dict[str, str]) -> None:
+    def _check_meta(
+        self, found: dict[str, str], meta: dict[str, str], accepted: tuple[str, ...]
+    ) -> None:
         if self.read_only and not found:
             raise StoreError(
                 f"preference store {self.path} is read-only and holds no store metadata; "
                 "open a store written by pbrl-gym, or make the file writable"
             )
+        if found.get("signature") in accepted:  # written by an earlier version for these spaces
+            found = {**found, "signature": meta["signature"]}
         diff = {k: (found.get(k), v) for k, v in meta.items() if found.get(k) != v}
         if diff:
             lines = "\n".join(
@@ -196,8 +260,10 @@ class PreferenceStore:
 
     @contextmanager
     def _errors(self, what: str) -> Iterator[None]:
+        """Serialise the calls of threads sharing this store; SQLite errors as StoreError."""
         try:
-            yield
+            with self._lock:
+                yield
         except sqlite3.DatabaseError as exc:
             raise StoreError(
                 f"preference store {self.path}: cannot {what} it ({exc}); check that the path "
@@ -216,16 +282,21 @@ class PreferenceStore:
         self._db.execute("COMMIT")
 
     # ------------------------------------------------------------------ pairs
-    def add(self, batch: PairBatch) -> None:
-        """Insert and commit labelled pairs in one transaction.
+    def add(self, batch: PairBatch, asked: int = 0) -> None:
+        """Insert and commit labelled pairs, and add ``asked`` to the count of pairs asked, in
+        one transaction: either both are recorded or neither is.
 
         Args:
-            batch: Labelled pairs (no NaN label) of this store's shapes.
+            batch: Labelled pairs (no NaN label) of this store's shapes; may be empty.
+            asked: Pairs asked of a teacher with this write (skipped ones included), added to
+                :meth:`recorded_queries`.
 
         Raises:
             StoreError: A read-only or closed store, an id already stored, or a write failure.
         """
         if self.read_only:
+            if not len(batch):
+                return  # nothing to keep; a read-only store cannot count the asked pairs
             raise StoreError(
                 f"preference store {self.path} is read-only (file or folder not writable): its "
                 "labels were restored, but new ones cannot be saved; make it writable or use "
@@ -246,12 +317,19 @@ class PreferenceStore:
         try:
             with self._errors("write to"), self._transaction():
                 self._db.executemany(f"INSERT INTO pairs ({cols}) VALUES ({placeholders})", rows)
+                if asked:
+                    self._db.execute(
+                        "INSERT INTO meta VALUES ('num_queries', ?) ON CONFLICT(key) DO UPDATE "
+                        "SET value = CAST(value AS INTEGER) + CAST(excluded.value AS INTEGER)",
+                        (int(asked),),
+                    )
         except StoreError as exc:
-            if isinstance(exc.__cause__, sqlite3.IntegrityError):
+            cause = exc.__cause__
+            if isinstance(cause, sqlite3.IntegrityError) and "UNIQUE" in str(cause):
                 raise StoreError(
                     f"preference store {self.path}: a pair of this batch is already stored "
                     "(each pair can be labelled once); query a new batch"
-                ) from exc.__cause__
+                ) from cause
             raise
 
     def load(self) -> PairBatch:
@@ -310,22 +388,10 @@ class PreferenceStore:
             batch = batch.select(finite)
         return batch
 
-    def record_queries(self, n: int) -> None:
-        """Record that ``n`` pairs have been asked of the teacher so far (skipped ones too), so
-        that a session reopened on this store resumes its label budget where it was.
-
-        Raises:
-            StoreError: A read-only or closed store, or a write failure.
-        """
-        if self.read_only:
-            return  # nothing can be labelled into a read-only store either
-        with self._errors("write"), self._transaction():
-            self._db.execute(
-                "INSERT OR REPLACE INTO meta VALUES ('num_queries', ?)", (str(int(n)),)
-            )
-
     def recorded_queries(self) -> int | None:
-        """The count :meth:`record_queries` last wrote; None for a store without one."""
+        """Pairs asked of teachers by every writer of this store so far (skipped ones too, the
+        sum of :meth:`add`'s ``asked``), so that a session reopened on it resumes its label
+        budget; None for a read-only store of an earlier version, which kept no count."""
         with self._errors("read"):
             row = self._db.execute("SELECT value FROM meta WHERE key = 'num_queries'").fetchone()
         return None if row is None else int(row[0])
@@ -346,6 +412,7 @@ class PreferenceStore:
 
     def close(self) -> None:
         """Close the connection (idempotent)."""
-        if self._conn is not None:
-            self._conn.close()
-            self._conn = None
+        with self._lock:
+            if self._conn is not None:
+                self._conn.close()
+                self._conn = None

@@ -28,6 +28,9 @@ class PreferenceVectorEnv(VectorWrapper, PreferenceAPI):
     :class:`~pbrl_gym.PreferenceEnv` wrappers. ``feedback_every`` counts env steps summed over
     sub-envs. Both ``NEXT_STEP`` (Gymnasium's default) and ``SAME_STEP`` autoreset modes are
     supported; in ``NEXT_STEP`` mode the reset step of a sub-env is not recorded and returns 0.
+    A partial reset (``reset(options={"reset_mask": mask})``) ends the episodes of the masked
+    sub-envs only; the others go on, and one waiting to autoreset still does so unrecorded.
+    ``info["true_reward"]`` holds the env's rewards as float64, as the vector env gave them.
 
     Args:
         env: A Gymnasium vector env.
@@ -84,11 +87,17 @@ class PreferenceVectorEnv(VectorWrapper, PreferenceAPI):
     def reset(
         self, *, seed: int | list[int] | None = None, options: dict[str, Any] | None = None
     ) -> tuple[Any, dict[str, Any]]:
-        obs, info = self.env.reset(seed=seed, options=options)
-        for i in range(self.num_envs):
-            self.session.segments.end_episode(i)
-        self._obs_feat = self.session.encoder.encode_obs(obs)
-        self._resetting[:] = False
+        mask = None if options is None else options.get("reset_mask")  # read before the env
+        obs, info = self.env.reset(seed=seed, options=options)  # pops it
+        fresh = self.session.encoder.encode_obs(obs)
+        if mask is None or self._obs_feat is None:
+            mask = np.ones(self.num_envs, dtype=bool)
+            self._obs_feat = fresh
+        mask = np.asarray(mask, dtype=bool).reshape(self.num_envs)
+        for i in np.flatnonzero(mask):
+            self.session.segments.end_episode(int(i))
+        self._obs_feat[mask] = fresh[mask]
+        self._resetting[mask] = False  # the others keep a pending autoreset
         return obs, info
 
     def step(self, actions: Any) -> tuple[Any, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
@@ -104,7 +113,7 @@ class PreferenceVectorEnv(VectorWrapper, PreferenceAPI):
                 f"got {act_feat.shape[0]}"
             )
         obs, true_rewards, terminated, truncated, info = self.env.step(actions)
-        true_r = np.asarray(true_rewards, dtype=np.float32)
+        true_r = np.asarray(true_rewards, dtype=np.float64)  # float32 only in the buffer
         live = ~self._resetting
         rows = self._obs_feat.sum(1) + act_feat.sum(1) + true_r
         if not np.isfinite(rows[live]).all():  # the fast test; confirm row by row (overflow)

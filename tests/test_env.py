@@ -12,6 +12,7 @@ from pbrl_gym import (
     ConfigError,
     FeedbackError,
     PreferenceEnv,
+    PreferenceVectorEnv,
     QueryError,
     ScriptedTeacher,
     SpaceError,
@@ -627,3 +628,15 @@ def test_a_state_with_damaged_pairs_is_refused():
     state["pairs"] = {k: v for k, v in state["pairs"].items() if k != "labels"}
     with pytest.raises(StoreError, match="the state's pairs are damaged"):
         env.load_state_dict(state)
+
+
+@pytest.mark.parametrize("action", ["left", None, [[0.1, 0.2], [0.3]]])
+def test_actions_that_are_not_numbers_are_named_with_the_space(action):
+    env = small(gym.make("Pendulum-v1"))
+    env.reset(seed=0)
+    with pytest.raises(SpaceError, match=r"expected numbers for Box\(-2.0, 2.0, \(1,\), float32\)"):
+        env.step(action)
+    venv = PreferenceVectorEnv(gym.make_vec("Pendulum-v1", num_envs=2), segment_length=5)
+    venv.reset(seed=0)
+    with pytest.raises(SpaceError, match=r"expected a batch of numeric actions for Box\(-2.0"):
+        venv.step(["left", "right"])

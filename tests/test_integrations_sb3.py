@@ -147,3 +147,48 @@ def test_images_stored_channel_first_are_relabelled_in_the_envs_layout():
     obs = np.moveaxis(buf.observations[: buf.pos, 0], 1, -1)
     expected = env.reward_model.predict(obs, buf.actions[: buf.pos, 0].reshape(-1))
     np.testing.assert_allclose(buf.rewards[: buf.pos, 0], expected, atol=1e-5)
+
+
+@pytest.mark.parametrize(
+    "outer, name",
+    [
+        (
+            lambda e: gym.wrappers.RescaleAction(e, np.float32(-0.5), np.float32(0.5)),
+            "RescaleAction",
+        ),
+        (gym.wrappers.NormalizeObservation, "NormalizeObservation"),
+    ],
+)
+def test_a_wrapper_changing_what_sb3_stores_outside_the_preference_env_is_refused(outer, name):
+    pref = PreferenceEnv(gym.make("Pendulum-v1"), segment_length=10, seed=0)
+    model = SAC("MlpPolicy", outer(pref), learning_starts=10, seed=0,
+                policy_kwargs={"net_arch": [8]})  # fmt: skip
+    with pytest.raises(ConfigError, match=f"sub-env 0 wraps its PreferenceEnv in {name}, which"):
+        model.learn(5, callback=RelabelCallback())
+    with pytest.raises(ConfigError, match=f"relabel_replay_buffer: sub-env 0 wraps .* {name}"):
+        relabel_replay_buffer(model, pref)
+
+
+def test_a_model_of_other_spaces_than_the_preference_env_is_refused():
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecFrameStack
+
+    pref = PreferenceEnv(gym.make("Pendulum-v1"), segment_length=10, seed=0)
+    venv = VecFrameStack(DummyVecEnv([lambda: pref]), n_stack=2)  # stores 2 stacked frames
+    model = SAC("MlpPolicy", venv, learning_starts=10, seed=0, policy_kwargs={"net_arch": [8]})
+    with pytest.raises(ConfigError, match=r"the model stores observations of Box\(.*\(6,\)"):
+        model.learn(5, callback=RelabelCallback())
+
+
+def test_wrappers_that_pass_observations_and_actions_through_may_sit_outside():
+    pref = PreferenceEnv(gym.make("Pendulum-v1"), segment_length=10, teacher=ScriptedTeacher(),
+                         feedback_every=60, max_feedback=5, reward_updates=2, seed=0)  # fmt: skip
+    env = gym.wrappers.RecordEpisodeStatistics(gym.wrappers.TimeLimit(pref, 50))
+    model = SAC("MlpPolicy", env, learning_starts=20, train_freq=20, batch_size=16, seed=0,
+                policy_kwargs={"net_arch": [8]})  # fmt: skip
+    cb = RelabelCallback()
+    model.learn(80, callback=cb)
+    assert cb.num_relabels == 1
+    buf = model.replay_buffer
+    acts = model.policy.unscale_action(buf.actions[: buf.pos, 0])
+    expected = pref.reward_model.predict(buf.observations[: buf.pos, 0], acts)
+    np.testing.assert_allclose(buf.rewards[: buf.pos, 0], expected, atol=1e-5)

@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 import torch
 
-from pbrl_gym import ConfigError, PreferenceConfig, RewardModel
+from pbrl_gym import ConfigError, FeedbackError, PbRLError, PreferenceConfig, RewardModel
+from pbrl_gym.errors import NonFiniteError
 from pbrl_gym.reward_model import step_features
 from pbrl_gym.spaces import FeatureEncoder
 from tests.helpers import feature_pairs
@@ -240,7 +241,7 @@ def test_temporal_cropping_hides_steps_outside_the_window():
     spike = np.zeros((1, 3), np.float32)
     spike[0, 0] = 1.0
     assert mild.predict(spike, np.zeros((1, 2))) > mild.predict(np.zeros((1, 3)), np.zeros((1, 2)))
-    with pytest.raises(ValueError, match="crop_steps=5 leaves nothing of segments of 5 steps"):
+    with pytest.raises(ConfigError, match="crop_steps=5 leaves nothing of segments of 5 steps"):
         RewardModel(ENC, PreferenceConfig(crop_steps=5)).train(pairs)
 
 
@@ -272,9 +273,9 @@ def test_pseudo_labels_sharpen_the_confident_unlabelled_pairs():
     # Trained toward its own confident answers, the model is surer on the unlabelled pairs.
     assert semi > plain + 0.2
     model = RewardModel(ENC, PreferenceConfig(pseudo_label_threshold=0.9), seed=0)
-    with pytest.raises(ValueError, match=r"needs unlabelled=\(x0, x1\) segment pairs"):
+    with pytest.raises(ConfigError, match=r"needs unlabelled=\(x0, x1\) segment pairs"):
         model.train(pairs)
-    with pytest.raises(ValueError, match=r"must be two \(U, 5, 6\) tensors"):
+    with pytest.raises(FeedbackError, match=r"must be two \(U, 5, 6\) tensors"):
         model.train(pairs, unlabelled=(x0[n:, :4], x1[n:, :4]))
 
 
@@ -307,7 +308,7 @@ def test_step_on_refuses_a_non_finite_gradient_and_keeps_the_weights():
     x = torch.ones(4, ENC.obs_dim + ENC.act_dim + 1)
     x[:, -1] = 0.0
     before = [p.detach().clone() for p in model.net.parameters()]
-    with pytest.raises(FloatingPointError, match="expected a finite loss and gradient"):
+    with pytest.raises(NonFiniteError, match="expected a finite loss and gradient"):
         model.step_on(model.differentiable_reward(x).sum() * float("nan"))
     assert all(torch.equal(a, b) for a, b in zip(before, model.net.parameters(), strict=True))
     assert model.step_on(model.differentiable_reward(x).sum()) > 0.0
@@ -380,3 +381,15 @@ def test_a_state_trained_with_other_action_inputs_is_refused():
                                          "action_inputs=False"):  # fmt: skip
         state_only.load_state_dict(with_actions.state_dict())
     np.testing.assert_array_equal(state_only.predict(np.zeros((2, 3)), np.ones((2, 2))), before)
+
+
+def test_training_on_no_pairs_or_unlabelled_ones_raises_pbrl_errors():
+    _, _, pair = one_pair()
+    model = RewardModel(ENC, PreferenceConfig(reward_hidden_sizes=(8,)), seed=0)
+    with pytest.raises(FeedbackError, match="needs at least one preference pair; got 0"):
+        model.train(pair.select(np.zeros(1, bool)))
+    with pytest.raises(FeedbackError, match=r"every pair needs a label; got 1 unlabelled \(NaN\)"):
+        model.train(pair.labelled(np.array([np.nan]), "test", 0.0))
+    for error in (FeedbackError, ConfigError, NonFiniteError):  # the built-ins they resemble too
+        assert issubclass(error, PbRLError)
+    assert issubclass(FeedbackError, ValueError) and issubclass(NonFiniteError, FloatingPointError)

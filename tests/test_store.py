@@ -1,17 +1,21 @@
 from __future__ import annotations
 
+import contextlib
 import os
 import shutil
 import signal
+import sqlite3
 import subprocess
 import sys
 import textwrap
+import threading
 
 import gymnasium as gym
 import numpy as np
 import pytest
 
 from pbrl_gym import PreferenceEnv, ScriptedTeacher, StoreError
+from pbrl_gym.errors import FeedbackNotSavedError
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -321,3 +325,137 @@ def test_a_reopened_store_resumes_the_label_budget_with_skipped_pairs_counted(tm
         again.step(again.action_space.sample())
     assert again.request_feedback() is None  # the budget was spent
     again.close()
+
+
+def _stepped(path, seed=0, steps=60, env_id="Pendulum-v1", **kw):
+    env = PreferenceEnv(gym.make(env_id), segment_length=5, reward_updates=1, store=path,
+                        teacher=ScriptedTeacher(), seed=seed, **kw)  # fmt: skip
+    env.reset(seed=seed)
+    for _ in range(steps):
+        _, _, terminated, truncated, _ = env.step(env.action_space.sample())
+        if terminated or truncated:
+            env.reset()
+    return env
+
+
+def test_an_env_made_in_one_thread_can_be_stepped_in_another(tmp_path):
+    path = tmp_path / "threads.sqlite"
+    env = PreferenceEnv(gym.make("Pendulum-v1"), segment_length=5, teacher=ScriptedTeacher(),
+                        feedback_every=20, queries_per_feedback=5, max_feedback=10,
+                        reward_updates=1, store=path, seed=0)  # fmt: skip
+    errors = []
+
+    def train():
+        try:
+            env.reset(seed=0)
+            for _ in range(60):
+                env.step(env.action_space.sample())
+        except Exception as exc:  # noqa: BLE001 - reported below
+            errors.append(exc)
+
+    worker = threading.Thread(target=train)
+    worker.start()
+    worker.join(timeout=120)
+    assert errors == [] and (env.num_queries, env.num_feedback) == (10, 10)
+    env.close()
+    again = PreferenceEnv(gym.make("Pendulum-v1"), segment_length=5, reward_updates=1, store=path)
+    assert (again.num_queries, again.num_feedback) == (10, 10)
+
+
+def test_a_failed_store_write_keeps_the_labels_and_spends_no_budget(tmp_path):
+    path = tmp_path / "fails.sqlite"
+    env = _stepped(path, queries_per_feedback=4)
+    with contextlib.closing(sqlite3.connect(path)) as other:  # every insert now fails
+        other.execute("CREATE TRIGGER refuse BEFORE INSERT ON pairs "
+                      "BEGIN SELECT RAISE(ABORT, 'the disk is full'); END")  # fmt: skip
+        other.commit()
+    with pytest.raises(FeedbackNotSavedError, match="the disk is full") as caught:
+        env.request_feedback()
+    err = caught.value
+    assert isinstance(err, StoreError) and (env.num_queries, env.num_feedback) == (0, 0)
+    assert len(err.batch) == 4 and err.labels.shape == (4,) and err.teachers.startswith("scripted")
+    assert env.session.store.recorded_queries() == 0  # the count rolled back with the pairs
+    with contextlib.closing(sqlite3.connect(path)) as other:
+        other.execute("DROP TRIGGER refuse")
+        other.commit()
+    assert env.give_feedback(err.batch, err.labels, err.teachers) == 4  # given again
+    assert (env.num_queries, env.num_feedback) == (4, 4)  # and the round's budget spent now
+    env.close()
+    again = PreferenceEnv(gym.make("Pendulum-v1"), segment_length=5, reward_updates=1, store=path)
+    assert (again.num_queries, again.num_feedback) == (4, 4)
+
+
+def test_numpy_print_options_do_not_change_which_store_an_env_opens(tmp_path):
+    from pbrl_gym.spaces import space_signature
+    from pbrl_gym.store import PreferenceStore
+
+    path = tmp_path / "cartpole.sqlite"  # CartPole: a Box of non-uniform bounds
+    env = _stepped(path, env_id="CartPole-v1")
+    env.request_feedback(3)
+    state = env.state_dict()
+    env.close()
+    with np.printoptions(precision=3):
+        again = PreferenceEnv(gym.make("CartPole-v1"), segment_length=5, reward_updates=1,
+                              store=path)  # fmt: skip
+    assert again.num_feedback == 3
+    again.load_state_dict(state)  # a checkpoint, likewise
+    # Stores and checkpoints written with the repr-based signature of earlier versions open.
+    space = gym.make("CartPole-v1")
+    old = f"observation_space={space.observation_space!r}; action_space={space.action_space!r}"
+    assert old != space_signature(space.observation_space, space.action_space)
+    PreferenceStore(tmp_path / "old.sqlite", old, 4, 2, 5).close()
+    with np.printoptions(precision=3):
+        made_now = PreferenceEnv(gym.make("CartPole-v1"), segment_length=5, reward_updates=1,
+                                 store=tmp_path / "old.sqlite")  # fmt: skip
+        made_now.load_state_dict({**state, "spaces": old})
+    assert made_now.num_feedback == 3
+    with pytest.raises(StoreError, match="was saved from an env with"):
+        made_now.load_state_dict({**state, "spaces": old.replace("4.8", "4.9")})
+
+
+def test_wrappers_sharing_a_store_add_up_the_label_budget(tmp_path):
+    path = tmp_path / "shared.sqlite"
+    a, b = _stepped(path, seed=0, max_feedback=10), _stepped(path, seed=1, max_feedback=10)
+    a.request_feedback(10)
+    b.request_feedback(5)
+    a.close()
+    b.close()
+    c = _stepped(path, seed=2, steps=30, max_feedback=10)
+    assert (c.num_queries, c.num_feedback) == (15, 15)
+    assert c.request_feedback() is None  # the budget is spent: no more pairs asked
+
+
+def test_an_sqlite_file_of_another_program_is_refused_and_left_unchanged(tmp_path):
+    path = tmp_path / "app.db"
+    with contextlib.closing(sqlite3.connect(path)) as db:
+        db.execute("CREATE TABLE users (name TEXT)")
+        db.execute("INSERT INTO users VALUES ('ana')")
+        db.commit()
+    with pytest.raises(StoreError, match=r"is an SQLite file of another kind \(tables: users;"):
+        PreferenceEnv(gym.make("Pendulum-v1"), segment_length=5, store=path)
+    with contextlib.closing(sqlite3.connect(path)) as db:
+        tables = [r[0] for r in db.execute("SELECT name FROM sqlite_master")]
+        assert tables == ["users"]
+        assert db.execute("PRAGMA journal_mode").fetchone()[0] == "delete"
+    empty = tmp_path / "empty.sqlite"  # an empty file (tempfile.mkstemp's) becomes a store
+    empty.touch()
+    assert PreferenceEnv(gym.make("Pendulum-v1"), segment_length=5, store=empty).num_feedback == 0
+
+
+def test_loading_a_checkpoint_keeps_the_labels_the_store_took_after_it(tmp_path):
+    path = tmp_path / "prefs.sqlite"
+    env = _stepped(path)
+    env.request_feedback(4)
+    env.save(tmp_path / "prefs.pt")
+    env.request_feedback(4)  # committed after the checkpoint
+    stored = env.preference_data().ids
+    env.close()
+    again = PreferenceEnv(gym.make("Pendulum-v1"), segment_length=5, reward_updates=1,
+                          store=path, seed=1)  # fmt: skip
+    again.load(tmp_path / "prefs.pt")
+    assert (again.num_queries, again.num_feedback) == (8, 8)
+    assert set(again.preference_data().ids.tolist()) == set(stored.tolist())
+    assert again.train_reward()["num_feedback"] == 8.0
+    plain = PreferenceEnv(gym.make("Pendulum-v1"), segment_length=5, seed=1)  # no store
+    plain.load(tmp_path / "prefs.pt")
+    assert (plain.num_queries, plain.num_feedback) == (4, 4)  # the checkpoint as it was

@@ -165,3 +165,49 @@ def test_one_action_per_sub_env_is_required():
     venv.reset(seed=0)
     with pytest.raises(SpaceError, match=r"expected one action per sub-env \(2\); got 3"):
         venv.step(np.zeros((3, 1), np.float32))
+
+
+def _ends_at(end):
+    """A GenericTestEnv whose episodes are truncated after ``end`` steps."""
+    from tests.helpers import GenericTestEnv
+
+    def step(e, a):
+        return e.observation_space.sample(), 1.0, False, e.t >= end, {}
+
+    return lambda: GenericTestEnv(step_func=step, max_steps=end)
+
+
+def test_a_partial_reset_leaves_the_other_sub_envs_episodes_and_pending_autoresets():
+    # sub-env 0 ends after 2 steps, 1 and 2 run on; the reset restarts sub-env 2 only
+    venv = PreferenceVectorEnv(gym.vector.SyncVectorEnv([_ends_at(2), _ends_at(100),
+                               _ends_at(100)]), segment_length=4, seed=0)  # fmt: skip
+    venv.reset(seed=0)
+    for _ in range(2):
+        venv.step(venv.action_space.sample())  # sub-env 0 is done: it autoresets next step
+    venv.reset(options={"reset_mask": np.array([False, False, True])})
+    before = venv.session.segments.total_steps
+    _, rewards, _, _, _ = venv.step(venv.action_space.sample())
+    assert rewards[0] == 0.0  # sub-env 0's autoreset step: its action was ignored
+    assert venv.session.segments.total_steps == before + 2  # ... and it is not recorded
+    for _ in range(2):
+        venv.step(venv.action_space.sample())
+    # sub-env 1 ran 5 steps in one episode (2 starts of 4 steps); sub-env 0's episodes of 2
+    # steps and sub-env 2's 3 steps since its reset hold none
+    assert venv.session.segments.num_valid_starts() == 2
+
+
+@pytest.mark.filterwarnings("ignore:overflow encountered in cast:RuntimeWarning")  # float32 buffer
+def test_vector_true_rewards_keep_the_envs_precision():
+    from tests.helpers import GenericTestEnv
+
+    rewards = iter([1.0 + 1e-12, 1e39] * 10)
+
+    def make():
+        step = lambda e, a: (e.observation_space.sample(), next(rewards), False, False, {})  # noqa: E731
+        return GenericTestEnv(step_func=step)
+
+    venv = PreferenceVectorEnv(gym.vector.SyncVectorEnv([make, make]), segment_length=4, seed=0)
+    venv.reset(seed=0)
+    _, _, _, _, info = venv.step(venv.action_space.sample())
+    assert info["true_reward"].dtype == np.float64 and "non_finite" not in info
+    assert info["true_reward"].tolist() == [1.0 + 1e-12, 1e39]  # as a single PreferenceEnv's

@@ -2,6 +2,16 @@
 
 Requires ``pip install 'pbrl-gym[sb3]'``.
 
+The relabel scores what SB3's replay buffer holds: the observations and actions of the
+*outermost* env. They equal what the reward model saw in ``PreferenceEnv.step`` only when no
+wrapper between SB3 and the :class:`~pbrl_gym.PreferenceEnv` changes them, so the relabel
+refuses (with a :class:`~pbrl_gym.ConfigError`) a PreferenceEnv wrapped in anything but
+SB3's ``Monitor`` or Gymnasium's ``TimeLimit``, ``OrderEnforcing``, ``PassiveEnvChecker``,
+``RecordEpisodeStatistics`` and ``RecordVideo``, and a model whose spaces are not the
+PreferenceEnv's (a ``VecFrameStack``, say). Put observation and action wrappers
+(``RescaleAction``, ``NormalizeObservation``, ...) inside it: ``PreferenceEnv(RescaleAction(env,
+...))``.
+
 Example:
     >>> import gymnasium as gym
     >>> from stable_baselines3 import SAC
@@ -21,19 +31,36 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from pbrl_gym._api import find_preference_env
+from pbrl_gym._api import PreferenceAPI, find_preference_env
 from pbrl_gym.env import PreferenceEnv
 from pbrl_gym.errors import ConfigError, SuiteNotInstalledError
 
 try:
     from stable_baselines3.common.buffers import DictReplayBuffer, ReplayBuffer
     from stable_baselines3.common.callbacks import BaseCallback
+    from stable_baselines3.common.monitor import Monitor
 except ImportError as exc:  # pragma: no cover - exercised only without the extra
     raise SuiteNotInstalledError(
         "pbrl_gym.integrations.sb3 needs Stable-Baselines3: pip install 'pbrl-gym[sb3]'"
     ) from exc
 
-__all__ = ["RelabelCallback", "relabel_replay_buffer", "find_preference_env"]
+__all__ = [
+    "PASS_THROUGH_WRAPPERS",
+    "RelabelCallback",
+    "check_relabel_inputs",
+    "find_preference_env",
+    "relabel_replay_buffer",
+]
+
+PASS_THROUGH_WRAPPERS: tuple[type, ...] = (
+    Monitor,
+    gym.wrappers.TimeLimit,
+    gym.wrappers.OrderEnforcing,
+    gym.wrappers.PassiveEnvChecker,
+    gym.wrappers.RecordEpisodeStatistics,
+    gym.wrappers.RecordVideo,
+)
+"""Wrappers that may sit outside a PreferenceEnv: they pass observations and actions through."""
 
 
 def relabel_replay_buffer(model: Any, pref_env: PreferenceEnv | Sequence[PreferenceEnv]) -> int:
@@ -42,6 +69,9 @@ def relabel_replay_buffer(model: Any, pref_env: PreferenceEnv | Sequence[Prefere
     Box actions are stored by SB3 rescaled to [-1, 1]; they are mapped back to the env's bounds
     before prediction, so relabelled rewards equal what ``pref_env.step`` would return. Images
     that SB3 stored channel-first (``VecTransposeImage``) are turned back to the env's layout.
+    That holds only for a PreferenceEnv that is the outermost wrapper (but for
+    :data:`PASS_THROUGH_WRAPPERS`) of the model's env, and whose spaces are the model's; others
+    are refused.
 
     Args:
         model: An SB3 off-policy algorithm.
@@ -50,6 +80,11 @@ def relabel_replay_buffer(model: Any, pref_env: PreferenceEnv | Sequence[Prefere
 
     Returns:
         The number of transitions relabelled.
+
+    Raises:
+        ConfigError: A PreferenceEnv inside a wrapper that may change observations or actions,
+            or of other spaces than the model's (the relabelled rewards would be of inputs the
+            reward model never scored).
     """
     buf = model.replay_buffer
     if not isinstance(buf, ReplayBuffer | DictReplayBuffer):
@@ -64,6 +99,7 @@ def relabel_replay_buffer(model: Any, pref_env: PreferenceEnv | Sequence[Prefere
             f"relabel_replay_buffer: expected one PreferenceEnv or {n_envs} (one per sub-env "
             f"of the buffer); got {len(envs)}"
         )
+    check_relabel_inputs(model, envs, "relabel_replay_buffer")
     size = buf.buffer_size if buf.full else buf.pos
     if size == 0:
         return 0
@@ -80,6 +116,74 @@ def relabel_replay_buffer(model: Any, pref_env: PreferenceEnv | Sequence[Prefere
             obs = _env_layout(buf.observations[:size, i], env.observation_space)
         buf.rewards[:size, i] = env.reward_model.relabel(obs, acts).astype(np.float32)
     return size * n_envs
+
+
+def check_relabel_inputs(model: Any, envs: Sequence[Any], who: str) -> None:
+    """Raise :class:`~pbrl_gym.ConfigError` unless what ``model`` stores is what the
+    PreferenceEnvs ``envs`` scored: no wrapper but :data:`PASS_THROUGH_WRAPPERS` outside the
+    PreferenceEnv of any sub-env of the model's env, and the model's spaces those of each env."""
+    venv = model.get_env()
+    for i, sub in enumerate(_sub_envs(venv) if venv is not None else []):
+        outer = _wrappers_outside(sub)
+        if outer:
+            allowed = ", ".join(w.__name__ for w in PASS_THROUGH_WRAPPERS)
+            raise ConfigError(
+                f"{who}: sub-env {i} wraps its PreferenceEnv in {', '.join(outer)}, which may "
+                "change the observations or actions SB3 stores, so the relabelled rewards would "
+                "be of inputs the reward model never scored. Put those wrappers inside it, e.g. "
+                f"PreferenceEnv({outer[-1]}(env, ...)); only {allowed} may sit outside."
+            )
+    for env in {id(e): e for e in envs}.values():
+        if not (
+            _stored_like(env.observation_space, model.observation_space)
+            and env.action_space == model.action_space
+        ):
+            raise ConfigError(
+                f"{who}: the model stores observations of {model.observation_space} and actions "
+                f"of {model.action_space}; the PreferenceEnv scores {env.observation_space} and "
+                f"{env.action_space}. Relabel with the PreferenceEnv of the model's env, with no "
+                "wrapper that changes observations or actions (VecFrameStack, "
+                "VecExtractDictObs, ...) outside it."
+            )
+
+
+def _sub_envs(venv: Any) -> list[Any]:
+    """The Gymnasium envs of an SB3 VecEnv (none for a SubprocVecEnv's, out of reach)."""
+    from stable_baselines3.common.vec_env.base_vec_env import VecEnvWrapper
+
+    while isinstance(venv, VecEnvWrapper):
+        venv = venv.venv
+    return list(getattr(venv, "envs", []))
+
+
+def _wrappers_outside(env: Any) -> list[str]:
+    """Names of the wrappers outside the PreferenceEnv of ``env`` that may change observations
+    or actions, outermost first (none when ``env`` holds no PreferenceEnv)."""
+    names = []
+    while env is not None and not isinstance(env, PreferenceAPI):
+        if type(env) not in PASS_THROUGH_WRAPPERS:
+            names.append(type(env).__name__)
+        env = getattr(env, "env", None)
+    return names if env is not None else []
+
+
+def _stored_like(space: gym.Space, stored: gym.Space) -> bool:
+    """Whether SB3 stores observations of ``space`` as ``stored``: the same space, or images
+    that ``VecTransposeImage`` made channel-first."""
+    if isinstance(space, gym.spaces.Dict) and isinstance(stored, gym.spaces.Dict):
+        return list(space.spaces) == list(stored.spaces) and all(
+            _stored_like(s, stored[k]) for k, s in space.spaces.items()
+        )
+    if space == stored:
+        return True
+    if isinstance(space, gym.spaces.Box) and isinstance(stored, gym.spaces.Box):
+        shape = tuple(space.shape)
+        return (
+            len(shape) == 3
+            and stored.shape == (shape[2], shape[0], shape[1])
+            and (space.dtype == stored.dtype)
+        )
+    return False
 
 
 def _env_layout(obs: np.ndarray, space: gym.Space) -> np.ndarray:
@@ -105,6 +209,11 @@ class RelabelCallback(BaseCallback):
             model relabels its own sub-env's transitions. A SubprocVecEnv is refused: its
             wrappers, and the reward models that learn in them, live in other processes.
         verbose: SB3 verbosity.
+
+    Raises:
+        ConfigError: When training starts, for a SubprocVecEnv, an algorithm without a replay
+            buffer, or a PreferenceEnv whose observations or actions differ from those SB3
+            stores (see :func:`check_relabel_inputs`).
     """
 
     def __init__(
@@ -151,6 +260,7 @@ class RelabelCallback(BaseCallback):
             unique = {id(e) for e in found}
             self.pref_env = found[0] if len(unique) == 1 else found
         envs = self.pref_env if isinstance(self.pref_env, Sequence) else [self.pref_env]
+        check_relabel_inputs(self.model, envs, "RelabelCallback")
         self._distinct = list({id(e): e for e in envs}.values())
         for env in self._distinct:
             env.on_reward_update(self._on_update)

@@ -10,13 +10,7 @@ import torch
 from pbrl_gym.cli import main
 from tests.rrd_reading import read_rrd, rrd_times
 
-
-@pytest.fixture(autouse=True, scope="module")
-def _one_thread():
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 TRUE_TINY = ["--hidden", "16", "--batch", "16", "--eval-episodes", "1", "--no-progress"]

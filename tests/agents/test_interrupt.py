@@ -16,12 +16,7 @@ RUN = ["train", "--env", "Pendulum-v1", "--steps", "400", "--hidden", "16", "--b
        "--feedback-every", "50", "--reward-updates", "5"]  # fmt: skip
 
 
-@pytest.fixture(autouse=True, scope="module")
-def _one_thread():
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def test_the_first_sigint_waits_for_a_stop_point_and_the_second_stops_at_once():

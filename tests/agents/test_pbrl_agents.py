@@ -16,13 +16,7 @@ from agents.td3 import TD3Config
 from pbrl_gym import PreferenceEnv, ScriptedTeacher, find_preference_env
 from pbrl_gym.errors import ConfigError, SpaceError
 
-
-@pytest.fixture(autouse=True, scope="module")
-def _one_thread():
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def _env(seed=0, max_feedback=30):

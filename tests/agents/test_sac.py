@@ -10,13 +10,7 @@ from agents.common.networks import TanhGaussianActor
 from agents.sac import SAC, SACConfig, critic_loss
 from pbrl_gym.errors import ConfigError
 
-
-@pytest.fixture(autouse=True, scope="module")
-def _one_thread():
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def test_tanh_gaussian_log_prob_matches_density():

@@ -8,13 +8,7 @@ from agents.common.targets import polyak_update, td_target
 from agents.td3 import TD3, TD3Config, actor_loss, critic_loss
 from pbrl_gym.errors import ConfigError
 
-
-@pytest.fixture(autouse=True, scope="module")
-def _one_thread():
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def _batch(n=8, obs_dim=3, act_dim=2, terminated=0.0):

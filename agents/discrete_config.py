@@ -9,7 +9,7 @@ Example:
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field, replace
-from typing import Any
+from typing import Any, Literal
 
 from agents.common.checkpoint import config_from_dict
 from agents.discrete_losses import RegularizedTDConfig, TDConfig
@@ -36,7 +36,7 @@ class DQNConfig:
     target_update_every: int = 1
     """Gradient steps between target updates (Table 8a: 2)."""
     grad_clip: float = 10.0
-    """Max gradient norm."""
+    """Max gradient norm (> 0; ``math.inf`` turns clipping off)."""
     eps_start: float = 1.0
     """Initial epsilon of the epsilon-greedy policy."""
     eps_end: float = 0.05
@@ -85,6 +85,11 @@ class DQNConfig:
             raise ConfigError(
                 f"DQNConfig: expected 0 < tau <= 1 and lr > 0, got {self.tau}, {self.lr}."
             )
+        if not self.grad_clip > 0:  # a negative norm would reverse the gradients, 0 zero them
+            raise ConfigError(
+                f"DQNConfig.grad_clip={self.grad_clip!r}: expected a max gradient norm > 0 "
+                "(math.inf for no clipping)."
+            )
 
 
 @dataclass(frozen=True)
@@ -97,6 +102,12 @@ class DiscreteAgentConfig:
     """STAR's regulariser weight in Eq. (12) (Table 8b: 0.1); 0 turns STAR into PEBBLE."""
     temperature: float = 1.0
     """Temperature of STAR's reference policy softmax(Q-hat / temperature) over dA(s)."""
+    temperature_units: Literal["reward_model", "scaled"] = "reward_model"
+    """Units of the values both softmaxes of Eq. (12)'s KL see. ``"reward_model"``: Q_theta
+    and Q-hat divided by the factor ``normalize_reward`` multiplied the learned rewards by, so
+    the policies have the paper's shape on unscaled rewards whatever the factor (as
+    ``STARConfig.beta_units``); ``"scaled"``: the values as stored (the behaviour before this
+    option; about 9x sharper policies on Sokoban, changing at every relabel)."""
     graph_batch_size: int = 32
     """Transitions of the backward Q-hat sweep per gradient step (Table 8b: 32)."""
     learned_reward: bool = True
@@ -140,7 +151,16 @@ class DiscreteAgentConfig:
                 f"expected None or one of {sorted(SAMPLERS)}."
             )
         RegularizedTDConfig(self.dqn.gamma, self.eta, self.temperature)
-        for name in ("graph_batch_size", "buffer_size", "feedback_every", "knn_k", "log_every"):
+        if self.temperature_units not in ("reward_model", "scaled"):
+            raise ConfigError(
+                f"DiscreteAgentConfig.temperature_units={self.temperature_units!r}: expected "
+                "'reward_model' or 'scaled'."
+            )
+        positive = (
+            "graph_batch_size", "buffer_size", "feedback_every", "knn_k", "log_every",
+            "entropy_particles",
+        )  # fmt: skip
+        for name in positive:
             if getattr(self, name) < 1:
                 raise ConfigError(
                     f"DiscreteAgentConfig.{name}={getattr(self, name)}: expected >= 1."
@@ -150,6 +170,11 @@ class DiscreteAgentConfig:
                 raise ConfigError(
                     f"DiscreteAgentConfig.{name}={getattr(self, name)}: expected >= 0."
                 )
+        if self.queries_per_feedback is not None and self.queries_per_feedback < 1:
+            raise ConfigError(
+                f"DiscreteAgentConfig.queries_per_feedback={self.queries_per_feedback}: expected "
+                "None (the env's queries_per_feedback) or >= 1."
+            )
 
     @property
     def learn_start(self) -> int:

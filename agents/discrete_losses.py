@@ -7,12 +7,16 @@ Every loss is a pure function ``f(batch, nets, cfg) -> (loss, info)``. A batch h
 * optionally ``discount (B,)``: the factor of the bootstrapped value, ``gamma^k`` for a k-step
   return in ``reward`` (absent: ``cfg.gamma``, one step),
 * for STAR also ``qhat (B, A)`` (the graph's conservative Q-hat of ``s``) and ``mask (B, A)``
-  bool (the in-sample action set dA(s) of ``s``).
+  bool (the in-sample action set dA(s) of ``s``), and optionally ``reward_scale`` (a 0-d
+  tensor): the factor ``c`` the stored rewards carry over the reward model's output (absent:
+  1).
 
-Policy regulariser (L_reg of Eq. (12)): with pi_theta = softmax over dA(s) of Q_theta(s, .) and
-pi-hat = softmax over dA(s) of Q-hat(s, .) / temperature, L_reg = KL(pi_theta || pi-hat), the
-same direction as Eq. (10) (the learned policy is pulled towards the conservative reference and
-is penalised for mass where pi-hat has little; mode-seeking). Only Q_theta receives gradients.
+Policy regulariser (L_reg of Eq. (12)): with pi_theta = softmax over dA(s) of Q_theta(s, .) / c
+and pi-hat = softmax over dA(s) of Q-hat(s, .) / (temperature * c), L_reg = KL(pi_theta ||
+pi-hat), the same direction as Eq. (10) (the learned policy is pulled towards the conservative
+reference and is penalised for mass where pi-hat has little; mode-seeking). Dividing by ``c``
+gives both softmaxes the values in the reward model's units, as the paper's unscaled rewards
+(``DiscreteAgentConfig.temperature_units``). Only Q_theta receives gradients.
 
 Example:
     >>> import torch
@@ -145,12 +149,16 @@ def regularized_td_loss(
 ) -> tuple[torch.Tensor, dict[str, float]]:
     """Eq. (12): ``E[(Q_theta(s, a) - y)^2] + eta * E[KL(pi_theta || pi-hat)]`` over dA(s).
 
+    The TD error uses the values as stored; the KL's softmaxes see them divided by the batch's
+    ``reward_scale`` (see the module docstring).
+
     Returns:
         Scalar loss and ``{"td_loss", "reg_loss", "q_mean"}``.
     """
     q_all = nets.q(batch["obs"])
     td, info = _td_from(q_all, batch, nets, cfg)
-    reg = in_sample_kl(q_all, batch["qhat"], batch["mask"], cfg.temperature)
+    scale = batch.get("reward_scale", 1.0)
+    reg = in_sample_kl(q_all / scale, batch["qhat"] / scale, batch["mask"], cfg.temperature)
     reg = reg.mean()
     info["reg_loss"] = float(reg.detach())
     return td + cfg.eta * reg, info

@@ -8,7 +8,8 @@ more rounds every ``feedback_every`` steps) and one replay memory, the
 
 * ``star-discrete`` (:class:`STARDQN`): from ``learn_start`` on, Q-hat is backed up by Eq. (11)
   (the finished episode in reverse order at every episode end, plus ``graph_batch_size``
-  transitions of the backward sweep per gradient step) and Q_theta minimises Eq. (12).
+  transitions of the backward sweep per gradient step) and Q_theta minimises Eq. (12), whose
+  softmaxes see the values in the reward model's units (``temperature_units``).
 * ``pebble-discrete`` (:class:`PEBBLEDQN`): the same without Q-hat and L_reg.
 * ``dqn-true`` (:class:`TrueRewardDQN`): DQN on the env's true reward, no pre-training.
 
@@ -27,7 +28,7 @@ import gymnasium as gym
 import numpy as np
 import torch
 
-from agents.common.checkpoint import rebuild
+from agents.common.checkpoint import check_env_spaces, env_spaces, rebuild
 from agents.common.feedback import run_feedback
 from agents.common.interrupt import stop_point
 from agents.common.loop_state import LoopState
@@ -334,6 +335,8 @@ class DiscreteAgent(LoopState):
             "qhat": torch.from_numpy(b["qhat"]).to(dev),
             "mask": torch.from_numpy(b["mask"]).to(dev),
         }
+        if self.uses_graph_q and self.cfg.temperature_units == "reward_model":  # Eq. (12)'s KL
+            out["reward_scale"] = torch.tensor(self.reward_scale, dtype=torch.float32, device=dev)
         return out
 
     def _update(self) -> None:
@@ -367,10 +370,11 @@ class DiscreteAgent(LoopState):
 
     # ------------------------------------------------------------------ checkpoints
     def state_dict(self) -> dict[str, Any]:
-        """Checkpoint: config, networks, optimiser, graph memory, counters, RNG and the env's
-        preference state (reward model, labelled pairs, counters)."""
+        """Checkpoint: config, networks, optimiser, graph memory, counters, RNG, the env's
+        spaces and its preference state (reward model, labelled pairs, counters)."""
         return {
             **self._loop_state(),
+            "env_spaces": env_spaces(self.env),
             "q": self.nets.q.state_dict(),
             "q_target": self.nets.target.state_dict(),
             "optimizer": self.optimizer.state_dict(),
@@ -379,11 +383,19 @@ class DiscreteAgent(LoopState):
         }
 
     def load_state_dict(self, d: dict[str, Any]) -> None:
-        """Restore :meth:`state_dict` into an agent built with the same config and env."""
+        """Restore :meth:`state_dict` into an agent built with the same config and env.
+
+        Raises:
+            CheckpointError: If the checkpoint records other observation or action spaces
+                than this agent's env has.
+            ConfigError: If the memory's observations or actions do not fit this agent
+                (checkpoints written before the spaces were recorded).
+        """
+        check_env_spaces(d, self.env, f"{type(self).__name__}.load_state_dict")
+        self.memory.load_state_dict(d["memory"])  # checks shapes before the networks do
         self.nets.q.load_state_dict(d["q"])
         self.nets.target.load_state_dict(d["q_target"])
         self.optimizer.load_state_dict(d["optimizer"])
-        self.memory.load_state_dict(d["memory"])
         self.num_updates = int(d["num_updates"])
         self._load_loop_state(d)
         self.memory.end_episode()  # multi-step returns must not run into the resumed episode

@@ -3,15 +3,25 @@
 Appendix A.2 of the STAR paper: each vertex is an observation, keyed by a hash of its bytes
 (O(1) lookup), holding the in-sample action set dA(s) and Q-hat(s, .); each edge
 ``s -a-> s'`` counts N(s, a, s') and shares the reward r-hat(s, a) of its state-action pair.
-A new edge starts at Q-hat = 0 and N = 1, a repeated one increments N. Value iteration
-(Eq. (11)) backs up
+A new edge starts at N = 1, a repeated one increments N. Value iteration (Eq. (11)) backs up
 
     Q-hat(s, a) <- sum_s' p-hat(s' | s, a) [r-hat(s, a) + gamma * max_{a' in dA(s')} Q-hat(s', a')]
 
-with p-hat from the counts, so no action outside the data is ever queried (the conservative,
-in-sample max of Theorem 4.1). Terminal transitions do not bootstrap. A successor in which no
-action was ever taken (typically the last observation of a truncated episode) has the value 0
-of a fresh edge.
+with p-hat from the counts, so no action outside the data is ever queried (the in-sample max of
+Theorem 4.1). Terminal transitions do not bootstrap.
+
+A successor in which no action was recorded (typically the last observation of a truncated
+episode: a time limit is not an end, that state is only unexplored) has an empty dA(s'). It is
+valued at the floor ``V_lo = min(r_min, 0) / (1 - gamma)`` (:attr:`TransitionGraph.floor_value`,
+``r_min`` the smallest stored r-hat): earning the worst recorded reward forever. Lemma B.4's
+bound ``Q-hat <= Q*`` needs ``max_{dA(s')} Q-hat(s', .) <= V*(s')`` at every successor, and
+``V_lo <= V*(s')`` holds whenever the rewards reachable from ``s'`` are at least
+``min(r_min, 0)``, whatever their sign; a fixed 0 holds only for non-negative rewards (with
+Sokoban's learned step cost it made actions into time-out states pi-hat's favourites). Once an
+action is recorded in ``s'`` it bootstraps from its in-sample max. ``r_min`` is recomputed at
+every relabel and lowered by every added reward in between. A new pair starts at the paper's
+Q-hat = 0 until its first backup (the agents back up each episode at its end, so only the pairs
+of the running episode hold it); the bound is one of the fixed point, as in Theorem 4.1.
 
 The memory keeps the ``capacity`` most recent transitions (evicting the oldest updates counts,
 edges, dA(s) and vertices). :meth:`TransitionGraph.update_recent` sweeps the last ``n``
@@ -118,6 +128,7 @@ class TransitionGraph:
         self._refs: list[int] = []
         self._vmax: list[float] = []
         self._edges: list[dict[int, dict[tuple[int, bool], int]]] = []
+        self._r_min = float("inf")  # r-hat's minimum: set by relabel, lowered by add
 
     # ----------------------------------------------------------------- storage
     def _grow(self, n: int) -> None:
@@ -202,6 +213,12 @@ class TransitionGraph:
         """Number of distinct ``(s, a, s', terminated)`` edges."""
         return sum(len(succ) for edges in self._edges for succ in edges.values())
 
+    @property
+    def floor_value(self) -> float:
+        """``V_lo = min(r_min, 0) / (1 - gamma)``: the value of a successor in which no action
+        was recorded (see the module docstring); 0 while the memory is empty."""
+        return min(float(self._r_min), 0.0) / (1.0 - self.cfg.gamma)
+
     def add(
         self,
         obs: Any,
@@ -215,7 +232,8 @@ class TransitionGraph:
         """Insert a transition ``s -a-> s'`` with reward r-hat(s, a).
 
         The reward overwrites r-hat(s, a) (the newest label of the pair wins). A new edge gets
-        N = 1 and, when ``a`` is new in dA(s), Q-hat(s, a) = 0; a repeated one gets N += 1.
+        N = 1 and, when ``a`` is new in dA(s), Q-hat(s, a) = 0 (Appendix A.2) until its first
+        backup; a repeated one gets N += 1.
 
         Args:
             obs: Raw observation ``s`` of shape ``obs_shape``.
@@ -244,15 +262,13 @@ class TransitionGraph:
         d = self._vertex(next_obs)
         self._refs[d] += 1
         term = bool(terminated)
+        self._r_min = min(self._r_min, float(reward))
         acts = self._edges[s]
         if a not in acts:
             acts[a] = {}
             self.mask[s, a] = True
             self.q[s, a] = 0.0
-            if len(acts) == 1:
-                self._vmax[s] = 0.0
-            else:
-                self._vmax[s] = max(self._vmax[s], 0.0)
+            self._vmax[s] = 0.0 if len(acts) == 1 else max(self._vmax[s], 0.0)
         succ = acts[a]
         succ[(d, term)] = succ.get((d, term), 0) + 1
         self.reward[s, a] = reward
@@ -270,17 +286,18 @@ class TransitionGraph:
             self.episode_end[(self.pos - 1) % self.cfg.capacity] = True
 
     # ----------------------------------------------------------- Eq. (11)
-    def _backup(self, s: int) -> float:
-        """Apply Eq. (11) to every in-sample action of vertex ``s``; returns the largest change."""
-        gamma, vmax, q, rew = self.cfg.gamma, self._vmax, self.q, self.reward
+    def _backup(self, s: int, floor: float) -> float:
+        """Apply Eq. (11) to every in-sample action of vertex ``s``, valuing successors without
+        a recorded action at ``floor``; returns the largest change."""
+        gamma, vmax, q, rew, edges = self.cfg.gamma, self._vmax, self.q, self.reward, self._edges
         change = 0.0
         best = -np.inf
-        for a, succ in self._edges[s].items():
+        for a, succ in edges[s].items():
             total, acc = 0, 0.0
             for (d, term), n in succ.items():
                 total += n
                 if not term:
-                    acc += n * vmax[d]
+                    acc += n * (vmax[d] if edges[d] else floor)
             new = float(rew[s, a]) + gamma * acc / total
             change = max(change, abs(new - q[s, a]))
             q[s, a] = new
@@ -291,11 +308,11 @@ class TransitionGraph:
 
     def _sweep(self, idx: np.ndarray) -> float:
         """Back up the source vertices of the transitions at ring indices ``idx``, in order."""
-        change, seen = 0.0, set()
+        change, seen, floor = 0.0, set(), self.floor_value
         for s in self.src[idx].tolist():
             if s not in seen:
                 seen.add(s)
-                change = max(change, self._backup(s))
+                change = max(change, self._backup(s, floor))
         return change
 
     def _newest(self, n: int) -> np.ndarray:
@@ -422,6 +439,7 @@ class TransitionGraph:
                     f"{v.shape[0]} state-action pairs; expected one per pair."
                 )
             self.reward[v, a] = r
+        self._r_min = float(self.reward[vids, acts].min()) if len(vids) else np.inf
         n = self.size
         self.transition_reward[:n] = self.reward[self.src[:n], self.act[:n]]
         return {
@@ -443,6 +461,7 @@ class TransitionGraph:
         self.reward[:n] *= np.float32(factor)
         self.q[:n] *= factor
         self._vmax = [v * factor for v in self._vmax]
+        self._r_min *= factor
         self.transition_reward[: self.size] *= np.float32(factor)
 
     # ----------------------------------------------------------- checkpoints

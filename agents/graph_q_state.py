@@ -16,6 +16,8 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING, Any
 
+import numpy as np
+
 from pbrl_gym.errors import ConfigError
 
 if TYPE_CHECKING:
@@ -40,16 +42,29 @@ def graph_state(g: TransitionGraph) -> dict[str, Any]:
         "pos": g.pos,
         "size": g.size,
         "capacity": g.cfg.capacity,
+        "r_min": float(g._r_min),
     }
 
 
 def load_graph_state(g: TransitionGraph, d: dict[str, Any]) -> None:
-    """Restore :func:`graph_state` output into ``g`` (same capacity, shapes and actions)."""
-    if int(d["capacity"]) != g.cfg.capacity or d["q"].shape[1:] != (g.num_actions,):
+    """Restore :func:`graph_state` output into ``g`` (same capacity, shapes and actions).
+
+    Raises:
+        ConfigError: If the capacity, the number of actions or the observations' shape or
+            dtype differ from ``g``'s.
+    """
+    saved = (tuple(d["obs"].shape[1:]), np.dtype(d["obs"].dtype), d["q"].shape[1])
+    if saved != (g.obs_shape, g.obs_dtype, g.num_actions):
         raise ConfigError(
-            f"TransitionGraph.load_state_dict: checkpoint has capacity {d['capacity']} and "
-            f"{d['q'].shape[1]} actions; this graph has {g.cfg.capacity} and "
-            f"{g.num_actions}. Build it with the saved config."
+            f"TransitionGraph.load_state_dict: the checkpoint holds observations of shape "
+            f"{saved[0]} and dtype {saved[1]} with {saved[2]} actions; this graph stores shape "
+            f"{g.obs_shape} and dtype {g.obs_dtype} with {g.num_actions} actions. Load it into "
+            "a graph (an agent) built for the env it was recorded on."
+        )
+    if int(d["capacity"]) != g.cfg.capacity:
+        raise ConfigError(
+            f"TransitionGraph.load_state_dict: checkpoint has capacity {d['capacity']}; this "
+            f"graph has {g.cfg.capacity}. Build it with the saved config."
         )
     n, size = d["obs"].shape[0], int(d["size"])
     g._alloc = 0
@@ -75,6 +90,8 @@ def load_graph_state(g: TransitionGraph, d: dict[str, Any]) -> None:
         succ[(t, term)] = succ.get((t, term), 0) + 1
         g.mask[s, a] = True
     g._ids, g._free, g._vmax = {}, [], [0.0] * n
+    recorded = g.reward[:n][g.mask[:n]]  # checkpoints without "r_min": the stored pairs' min
+    g._r_min = float(d.get("r_min", recorded.min() if recorded.size else np.inf))
     for vid in range(n):
         if g._refs[vid]:
             g._ids[g._key(g.obs[vid])] = vid

@@ -1,5 +1,10 @@
 """Agent checkpoints: one format version, atomic writes, one rebuild path for every agent.
 
+A checkpoint that records its env's spaces (:func:`env_spaces`, under ``"env_spaces"``) is
+only restored into an env with the same observation and action spaces
+(:func:`check_env_spaces`); the error names both envs and their spaces instead of a torch size
+mismatch.
+
 Example:
     >>> check_format({"format": FORMAT, "algo": "star"}, "STAR")
     >>> check_format({"format": 1, "algo": "star"}, "STAR")
@@ -17,7 +22,15 @@ from typing import Any, get_type_hints
 from pbrl_gym._files import save_atomic
 from pbrl_gym.errors import ConfigError
 
-__all__ = ["FORMAT", "check_format", "config_from_dict", "rebuild", "save_atomic"]
+__all__ = [
+    "FORMAT",
+    "check_env_spaces",
+    "check_format",
+    "config_from_dict",
+    "env_spaces",
+    "rebuild",
+    "save_atomic",
+]
 
 FORMAT = 2
 """Version of the checkpoint layout written by ``agent.save``."""
@@ -33,6 +46,77 @@ def check_format(checkpoint: dict[str, Any], who: str) -> None:
             f"{who} checkpoint has format version {found}; this pbrl-gym reads version "
             f"{FORMAT}. Load it with the pbrl-gym version that wrote it, or train again."
         )
+
+
+def _space(space: Any) -> dict[str, Any]:
+    """What of a space an agent's networks and memory depend on, as plain data."""
+    name = type(space).__name__
+    if name == "Discrete":
+        return {"type": name, "n": int(space.n), "start": int(space.start)}
+    shape = getattr(space, "shape", None)
+    dtype = getattr(space, "dtype", None)
+    return {
+        "type": name,
+        "shape": None if shape is None else [int(n) for n in shape],
+        "dtype": None if dtype is None else str(dtype),
+    }
+
+
+def _env_name(env: Any) -> str:
+    spec = getattr(env, "spec", None)
+    if getattr(spec, "id", None):
+        return str(spec.id)
+    return type(getattr(env, "unwrapped", env)).__name__
+
+
+def env_spaces(env: Any) -> dict[str, Any]:
+    """``{"env": id or class name, "observation_space": ..., "action_space": ...}`` of ``env``,
+    the spaces as plain dicts (type, and ``n``/``start`` or ``shape``/``dtype``).
+
+    Example:
+        >>> import gymnasium as gym
+        >>> env_spaces(gym.make("FrozenLake-v1"))["observation_space"]
+        {'type': 'Discrete', 'n': 16, 'start': 0}
+    """
+    return {
+        "env": _env_name(env),
+        "observation_space": _space(env.observation_space),
+        "action_space": _space(env.action_space),
+    }
+
+
+def _describe(space: dict[str, Any]) -> str:
+    if space["type"] == "Discrete":
+        start = f", start={space['start']}" if space["start"] else ""
+        return f"Discrete({space['n']}{start})"
+    shape = tuple(space["shape"]) if space.get("shape") is not None else None
+    return f"{space['type']}(shape={shape}, dtype={space.get('dtype')})"
+
+
+def check_env_spaces(checkpoint: dict[str, Any], env: Any, who: str) -> None:
+    """Raise :class:`~agents.registry.CheckpointError` unless ``env`` has the observation and
+    action spaces the checkpoint's ``"env_spaces"`` records (nothing to check without it)."""
+    from agents.registry import CheckpointError
+
+    saved = checkpoint.get("env_spaces")
+    if saved is None:
+        return
+    here = env_spaces(env)
+    keys = ("observation_space", "action_space")
+    if all(saved[k] == here[k] for k in keys):
+        return
+    spec = checkpoint.get("env_spec") or {}
+    trained = spec.get("env_id") or saved.get("env")
+
+    def spaces(d: dict[str, Any]) -> str:
+        obs, act = _describe(d["observation_space"]), _describe(d["action_space"])
+        return f"observations {obs}, actions {act}"
+
+    raise CheckpointError(
+        f"{who}: the checkpoint was trained on {trained} ({spaces(saved)}); the env given, "
+        f"{here['env']}, has {spaces(here)}. Use an env built like the training one "
+        "(agents.load(path) with no env rebuilds it from the checkpoint's env_spec)."
+    )
 
 
 def config_from_dict(cls: type, d: dict[str, Any]) -> Any:
@@ -81,12 +165,17 @@ def rebuild(
         config_from: Rebuilds the agent's config from its saved dict.
         env: Env to attach; None rebuilds the one the checkpoint's ``env_spec`` records.
         device: Torch device (default CPU).
+
+    Raises:
+        CheckpointError: For another format version, or an env whose spaces differ from the
+            ones the checkpoint records.
     """
     check_format(checkpoint, cls.__name__)
     if env is None:
         from agents.common.envs import env_from_checkpoint
 
         env = env_from_checkpoint(checkpoint, cls.__name__)
+    check_env_spaces(checkpoint, env, f"{cls.__name__}.from_checkpoint")
     agent = cls(
         env,
         config_from(checkpoint["config"]),

@@ -384,3 +384,84 @@ def test_double_q_reaches_the_regularized_loss_through_the_agent_config():
     agent = TrueRewardDQN(gym.make("FrozenLake-v1"), cfg, seed=0)
     assert agent.loss_cfg.double_q and agent.loss_cfg.gamma == cfg.dqn.gamma
     assert DiscreteAgentConfig.from_dict(cfg.to_dict()) == cfg
+
+
+def _scaled_copy(nets, c):
+    """``nets`` whose Q_theta outputs are ``c`` times larger (the last layer scaled)."""
+    import copy
+
+    out = copy.deepcopy(nets)
+    last = [m for m in out.q.modules() if isinstance(m, torch.nn.Linear)][-1]
+    with torch.no_grad():
+        last.weight.mul_(c)
+        last.bias.mul_(c)
+    return out
+
+
+def test_the_regulariser_reads_values_in_the_reward_models_units():
+    nets, batch, c = QNets.build(3, 3, (8,), seed=3), _batch(seed=3), 9.0
+    cfg = RegularizedTDConfig(0.9, eta=1.0, temperature=2.0)
+    _, plain = regularized_td_loss(batch, nets, cfg)
+    # the same values stored c times larger (normalize_reward's factor), told so by the batch
+    scaled = {**batch, "qhat": c * batch["qhat"], "reward_scale": torch.tensor(c)}
+    _, info = regularized_td_loss(scaled, _scaled_copy(nets, c), cfg)
+    assert info["reg_loss"] == pytest.approx(plain["reg_loss"], rel=1e-4)
+    kl = in_sample_kl(c * nets.q(batch["obs"]), c * batch["qhat"], batch["mask"], 2.0).mean()
+    _, sharp = regularized_td_loss({**scaled, "reward_scale": torch.tensor(1.0)},
+                                   _scaled_copy(nets, c), cfg)  # fmt: skip
+    assert sharp["reg_loss"] == pytest.approx(float(kl.detach()), rel=1e-4)
+    assert sharp["reg_loss"] > 2 * plain["reg_loss"]  # in scaled units: c-times sharper
+
+
+def test_star_passes_its_reward_scale_to_the_regulariser_unless_told_scaled():
+    env = _pref_env()
+    agent = STARDQN(env, _star_cfg(), seed=0).learn(250)
+    assert agent.cfg.temperature_units == "reward_model" and agent.reward_scale != 1.0
+    assert float(agent._batch(1)["reward_scale"]) == pytest.approx(agent.reward_scale)
+    scaled = STARDQN(_pref_env(), _star_cfg(temperature_units="scaled"), seed=0).learn(20)
+    assert "reward_scale" not in scaled._batch(1)  # the values as stored
+    with pytest.raises(ConfigError, match=r"temperature_units='raw': expected 'reward_model'"):
+        DiscreteAgentConfig(temperature_units="raw")
+
+
+@pytest.mark.parametrize(
+    ("make", "match"),
+    [
+        (lambda: DQNConfig(grad_clip=-1.0), r"DQNConfig.grad_clip=-1.0: expected .* > 0"),
+        (lambda: DQNConfig(grad_clip=0.0), r"DQNConfig.grad_clip=0.0: expected .* > 0"),
+        (lambda: DQNConfig(grad_clip=float("nan")), r"grad_clip=nan: expected"),
+        (lambda: DiscreteAgentConfig(entropy_particles=-5), r"entropy_particles=-5: expected >= 1"),
+        (lambda: DiscreteAgentConfig(queries_per_feedback=0),
+         r"queries_per_feedback=0: expected None .* or >= 1"),
+    ],
+)  # fmt: skip
+def test_settings_that_would_silently_break_training_are_refused(make, match):
+    with pytest.raises(ConfigError, match=match):
+        make()
+
+
+def test_a_checkpoint_loaded_into_another_env_names_both_envs_and_their_spaces():
+    agent = TrueRewardDQN(gym.make("pbrl/Sokoban-Push-5x5-1-v0", observation="one_hot"),
+                          DiscreteAgentConfig(dqn=TINY, seed_steps=10), seed=0)  # fmt: skip
+    agent.learn(20)
+    state = agent.state_dict()
+    with pytest.raises(CheckpointError, match=(
+        r"trained on pbrl/Sokoban-Push-5x5-1-v0 \(observations Box\(shape=\(5, 5, 7\), "
+        r"dtype=float32\), actions Discrete\(8\)\); the env given, pbrl/Sokoban-Push-6x6-1-v0, "
+        r"has observations Box\(shape=\(6, 6, 3\)"
+    )):  # fmt: skip
+        TrueRewardDQN.from_checkpoint(state, env=gym.make("pbrl/Sokoban-Push-6x6-1-v0"))
+    with pytest.raises(CheckpointError, match=r"pbrl/Craft-StripShaped-v0, has .* Discrete\(11\)"):
+        TrueRewardDQN.from_checkpoint(state, env=gym.make("pbrl/Craft-StripShaped-v0"))
+    with pytest.raises(CheckpointError, match="TrueRewardDQN.load_state_dict: the checkpoint"):
+        TrueRewardDQN(gym.make("FrozenLake-v1"), agent.cfg).load_state_dict(state)
+    # a checkpoint without the record (older ones): the memory's check names the shapes
+    legacy = {k: v for k, v in state.items() if k != "env_spaces"}
+    with pytest.raises(
+        ConfigError, match=r"observations of shape \(5, 5, 7\) .* shape \(6, 6, 3\)"
+    ):
+        TrueRewardDQN.from_checkpoint(legacy, env=gym.make("pbrl/Sokoban-Push-6x6-1-v0"))
+    same = TrueRewardDQN.from_checkpoint(
+        state, env=gym.make("pbrl/Sokoban-Push-5x5-1-v0", observation="one_hot")
+    )
+    assert same.memory.num_edges == agent.memory.num_edges

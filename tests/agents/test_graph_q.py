@@ -163,7 +163,7 @@ def test_vertices_are_hashed_by_observation_and_edges_counted():
     q, mask = g.lookup(a)
     assert mask.tolist() == [False, True, True, False]
     assert g.lookup(np.ones((2, 2), np.float32)) is None
-    # new action starts at Q-hat = 0
+    # a new action starts at Q-hat = 0 (Appendix A.2)
     np.testing.assert_array_equal(q, np.zeros(4))
 
 
@@ -325,3 +325,111 @@ def test_scale_rewards_scales_r_hat_and_q_hat_and_keeps_greedy_actions():
     np.testing.assert_allclose(g.lookup(np.int64(0))[0], q1)
     with pytest.raises(ConfigError, match="factor > 0"):
         g.scale_rewards(0.0)
+
+
+def _pi_hat(q, mask):
+    z = np.where(mask, q, -np.inf)
+    e = np.exp(z - z.max())
+    return e / e.sum()
+
+
+@pytest.mark.parametrize("bump_reward", [-1.0, -0.5])
+def test_a_time_out_state_is_valued_pessimistically_not_at_zero(bump_reward):
+    # the audit's example: a wall bump (self loop) and a step into a state where the episode
+    # was truncated, so no action was ever recorded there
+    g = TransitionGraph((), np.int64, 2, GraphQConfig(gamma=0.95))
+    for _ in range(5):
+        g.add(np.int64(0), 1, bump_reward, np.int64(0), terminated=False)
+    g.add(np.int64(0), 0, -1.0, np.int64(1), terminated=False, truncated=True)
+    g.value_iteration(tol=1e-12)
+    q, mask = g.lookup(np.int64(0))
+    floor = -1.0 / (1 - 0.95)  # the smallest stored reward, forever
+    assert g.floor_value == pytest.approx(floor)
+    assert q[0] == pytest.approx(-1.0 + 0.95 * floor)
+    assert q[1] == pytest.approx(bump_reward / (1 - 0.95))
+    # every reward is >= -1, so Q*(s0, 0) <= -1 - 0.95 * 1 is not exceeded
+    assert q[0] <= -1.0 - 0.95
+    pi = _pi_hat(q, mask)
+    assert pi[0] <= 0.5 + 1e-9  # pi-hat no longer favours walking into the time-out state
+    if bump_reward > -1.0:
+        assert pi[1] > 0.99
+
+
+def test_a_truncated_successor_is_not_absorbing():
+    g = TransitionGraph((), np.int64, 2, GraphQConfig(gamma=0.5))
+    g.add(np.int64(0), 0, -1.0, np.int64(1), terminated=False, truncated=True)
+    g.add(np.int64(0), 1, -1.0, np.int64(1), terminated=True)
+    g.value_iteration(tol=1e-12)
+    q, _ = g.lookup(np.int64(0))
+    assert q[1] == pytest.approx(-1.0)  # terminal: nothing after it
+    assert q[0] == pytest.approx(-1.0 + 0.5 * g.floor_value)  # unexplored, not ended
+    assert q[0] < q[1]
+    # a later episode acts in the time-out state: the truncated edge bootstraps from it
+    g.add(np.int64(1), 0, 5.0, np.int64(2), terminated=True)
+    g.value_iteration(tol=1e-12)
+    assert g.lookup(np.int64(0))[0][0] == pytest.approx(-1.0 + 0.5 * 5.0)
+
+
+def test_the_floor_is_zero_when_no_reward_is_negative():
+    g = TransitionGraph((), np.int64, 1, GraphQConfig(gamma=0.9))
+    g.add(np.int64(0), 0, 1.0, np.int64(1), terminated=False, truncated=True)
+    assert g.floor_value == 0.0  # V* >= 0 already: the value the paper gives a fresh edge
+    g.value_iteration()
+    assert g.lookup(np.int64(0))[0][0] == pytest.approx(1.0)
+    g.add(np.int64(1), 0, -3.0, np.int64(2), terminated=False, truncated=True)
+    assert g.floor_value == pytest.approx(-30.0)
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_truncated_episodes_keep_q_hat_below_q_star(seed):
+    S, A = 10, 3
+    P, R = _random_mdp(S, A, seed=seed, stochastic=False)
+    R[0, 0] = -1.0  # the smallest reward of the MDP, and it is in the data (the floor's premise)
+    rng = np.random.default_rng(seed)
+    explored = range(S // 2)  # the agent acts in these states only
+    allowed = np.zeros((S, A), bool)
+    for s in explored:
+        allowed[s, rng.choice(A, size=rng.integers(1, 3), replace=False)] = True
+    allowed[0, 0] = True
+    g = _graph(A)
+    for s in explored:
+        for a in np.flatnonzero(allowed[s]):
+            nxt = int(np.argmax(P[s, a]))
+            # an episode that reaches an unexplored state is cut there by its time limit
+            g.add(np.int64(s), int(a), R[s, a], np.int64(nxt), terminated=nxt == S,
+                  truncated=nxt not in explored and nxt != S)  # fmt: skip
+    g.value_iteration()
+    Q, M = _qhat(g, S, A)
+    np.testing.assert_array_equal(M, allowed)
+    assert np.all(Q[M] <= _q_star(P, R)[M] + 1e-7)
+
+
+def test_the_floor_follows_relabels_scaling_and_checkpoints():
+    g = TransitionGraph((), np.int64, 2, GraphQConfig(capacity=8, gamma=0.5))
+    g.add(np.int64(0), 0, -2.0, np.int64(1), terminated=False)
+    g.add(np.int64(1), 1, 3.0, np.int64(2), terminated=False)
+    assert g.floor_value == pytest.approx(-4.0)
+    g.scale_rewards(0.5)
+    assert g.floor_value == pytest.approx(-2.0)
+    g.relabel(lambda obs, act: np.where(act == 0, -0.5, 1.0))
+    assert g.floor_value == pytest.approx(-1.0)
+    h = TransitionGraph((), np.int64, 2, GraphQConfig(capacity=8, gamma=0.5))
+    h.load_state_dict(g.state_dict())
+    assert h.floor_value == g.floor_value
+    g.relabel(lambda obs, act: np.ones(len(obs)))
+    assert g.floor_value == 0.0
+
+
+def test_loading_another_observation_shape_or_dtype_is_refused_by_name():
+    g = TransitionGraph((2,), np.float32, 2, GraphQConfig(capacity=8))
+    g.add(np.zeros(2), 0, 1.0, np.ones(2), terminated=False)
+    state = g.state_dict()
+    for shape, dtype in (((3,), np.float32), ((2,), np.uint8)):
+        h = TransitionGraph(shape, dtype, 2, GraphQConfig(capacity=8))
+        with pytest.raises(ConfigError, match=(
+            r"checkpoint holds observations of shape \(2,\) and dtype float32 with 2 actions; "
+            rf"this graph stores shape \({shape[0]},\) and dtype {np.dtype(dtype)}"
+        )):  # fmt: skip
+            h.load_state_dict(state)
+    with pytest.raises(ConfigError, match="with 2 actions; this graph .* with 3 actions"):
+        TransitionGraph((2,), np.float32, 3, GraphQConfig(capacity=8)).load_state_dict(state)

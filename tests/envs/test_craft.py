@@ -259,6 +259,23 @@ def test_solver_builds_every_task_for_its_best_return(name):
             assert terminated and total == best_return(TASKS[name]) == 12.0
 
 
+@pytest.mark.parametrize(
+    ("name", "seed"),
+    [("BlockShaped", 62), ("SimpleTwoStory", 96), ("SimpleTwoStory", 191),
+     ("SimpleTwoStory", 208), ("SimpleTwoStory", 226)],
+)  # fmt: skip
+def test_solver_builds_starts_where_the_nearest_object_or_first_order_is_walled_in(name, seed):
+    # the fixed placement order of the first solver stopped on these random starts
+    env = gym.make(f"pbrl/Craft-{name}-v0")
+    env.reset(seed=seed)
+    total, terminated = 0.0, False
+    for a in solve(env.unwrapped.site, env.unwrapped.task):
+        _, r, terminated, truncated, _ = env.step(a)
+        total += r
+        assert not truncated
+    assert terminated and total == 12.0
+
+
 def test_solver_refuses_a_start_it_does_not_handle():
     site = _site(STRIP, blocks=[(0, 1)], car=(0, 0, 0))
     site.load = BLOCK
@@ -284,6 +301,78 @@ def test_render_shape_dtype_and_layers():
     assert image.observation_space.contains(obs)
     with pytest.warns(UserWarning, match="without a render_mode"):
         assert CraftEnv("StripShaped").render() is None
+
+
+def _image(env, site):
+    return env.reset(options={"site": site})[0]
+
+
+def test_image_observation_tells_apart_the_states_the_audit_found_aliased():
+    env = CraftEnv("SimpleTwoStory", observation="image")
+    pairs = []
+    # a carried slope pointing -y or +x, the car at (2, 2)
+    for d in (3, 0):
+        site = _site(TWO, car=(2, 2, 0))
+        site.load, site.load_dir = FOLDED, d
+        pairs.append(site)
+    # a folded slope under the car on the blueprint cell (2, 2, 0): -y, +x, or none
+    pairs += [_site(TWO, slopes=[(2, 2, d)], car=(2, 2, 0)) for d in (3, 0)]
+    pairs.append(_site(TWO, car=(2, 2, 0)))
+    # the car under a slope body, entered from the side (off the ramp) or on the ramp
+    ramp = [_ramp_site(car=(2, 2, 0)) for _ in range(2)]
+    ramp[1].on_ramp = True
+    pairs += ramp
+    images = [_image(env, site).tobytes() for site in pairs]
+    assert len(set(images)) == len(images)
+    # and they behave differently: dropping and unfolding the carried slope pays 2 or 1
+    rewards = []
+    for site in pairs[:2]:
+        env.reset(options={"site": site})
+        rewards.append(env.step(DROP)[1] + env.step(UNFOLD)[1])
+    assert rewards == [2.0, 1.0]
+
+
+def test_image_observation_is_a_function_of_the_dynamic_state():
+    """Random play around scripted builds: no two states that behave differently share an
+    image (the heading of a car carrying a slope is the one thing left out, and no rule reads
+    it: a carried slope's own direction is drawn)."""
+
+    def state(site):
+        k = list(site.key())
+        if site.load == FOLDED:
+            k[5] = None  # the car's heading
+        return tuple(k)
+
+    env, rng, seen = CraftEnv("SimpleTwoStory", observation="image"), np.random.default_rng(0), {}
+    for seed in range(8):
+        env.reset(seed=seed)
+        start, plan = env.site.copy(), solve(env.site, env.task)
+        for cut in range(0, len(plan), 3):
+            obs, _ = env.reset(options={"site": start})
+            for a in plan[:cut]:
+                obs, *_ = env.step(a)
+            for _ in range(12):
+                assert seen.setdefault(obs.tobytes(), state(env.site)) == state(env.site)
+                obs, *_ = env.step(int(rng.integers(11)))
+    assert len(seen) > 300
+
+
+def test_frames_draw_the_carried_slope_and_what_the_car_stands_under():
+    env = CraftEnv("SimpleTwoStory", render_mode="rgb_array")
+    frames = []
+    for d in (3, 0):
+        site = _site(TWO, car=(2, 2, 0))
+        site.load, site.load_dir = FOLDED, d
+        env.reset(options={"site": site})
+        frames.append(env.render())
+    for d in (3, 0):
+        env.reset(options={"site": _site(TWO, slopes=[(2, 2, d)], car=(2, 2, 0))})
+        frames.append(env.render())
+    assert len({f.tobytes() for f in frames}) == 4
+    # cell (2, 2) of level 0 is rows 24-47, columns 48-71; its rim shows the slope's bar
+    rim = frames[2][24 + 12, 48 + 12 - 12 : 48 + 12 - 8]  # the -x side is plain yellow
+    assert (rim == (230, 200, 40)).all()
+    assert (frames[2][47 - 1, 48 + 12] == (60, 30, 10)).all()  # the -y side shows the bar
 
 
 def test_configuration_errors_name_the_bad_value():
@@ -313,6 +402,45 @@ def test_a_custom_task_runs():
     assert obs.shape == (9 * 18 + 12,)
     plan = solve(env.site, tiny)
     assert sum(env.step(a)[1] for a in plan) == best_return(tiny) == 9.0
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        # the audit's cases: outside the site (an IndexError at reset), more loose objects
+        # than cells off the blueprint (a NumPy error), too few blocks (never completes)
+        ({"blocks": ((5, 0, 0),)},
+         r"cells \(x, y, level\) inside the size \(4, 4, 3\) .* got \(5, 0, 0\)"),
+        ({"blocks": ((0, 0, 0),), "num_blocks": 20},
+         r"fit on the 15 ground cells off the blueprint .* got num_blocks \+ num_slopes = 20"),
+        ({"blocks": ((0, 0, 0), (1, 0, 0)), "num_blocks": 1},
+         r"num_blocks >= 2, num_slopes >= 0\), got num_blocks=1, num_slopes=0"),
+        ({"blocks": ((0, 0, 1),)}, r"rest on a blueprint block, got \(0, 0, 1\) with no block"),
+        ({"blocks": ((0, 0, 0),), "slopes": (((1, 1, 0), (3, 1, 0)),), "num_slopes": 1},
+         r"foot in a cell next to its body .* got body \(1, 1, 0\) and foot \(3, 1, 0\)"),
+        ({"blocks": ((0, 0, 0),), "slopes": (((1, 1, 0), (1, 2, 0)),)},
+         r"num_slopes >= 1\), got num_blocks=4, num_slopes=0"),
+        ({"blocks": ((0, 0, 0), (0, 0, 0))}, r"one part per blueprint cell, got several"),
+        ({"blocks": ()}, r"at least one block or slope, got none"),
+        ({"blocks": ((0, 0, 0),), "size": (4, 0, 3)}, r"size=\(width, length, levels\) of ints"),
+        ({"blocks": ((0, 0, 0),), "num_blocks": -1}, r"an int num_blocks >= 0, got -1"),
+        ({"blocks": ((0, 0, 0),), "fixed_blocks": ((1, 1),)},
+         r"fixed layout of num_blocks=4 blocks .* got 1 and 0"),
+        ({"blocks": ((0, 0, 0),), "num_blocks": 1, "fixed_blocks": ((4, 1),)},
+         r"fixed positions on the 4 x 4 ground, got \(4, 1\)"),
+    ],
+)  # fmt: skip
+def test_a_task_is_checked_when_it_is_made(kwargs, match):
+    with pytest.raises(ConfigError, match=r"Task 'Bad': expected .*" + match):
+        Task(name="Bad", **kwargs)
+
+
+def test_craftenv_layout_needs_a_fixed_start_and_task_a_task():
+    tiny = Task(name="Tiny", blocks=((2, 2, 0),), num_blocks=1, size=(3, 3, 2))
+    with pytest.raises(ConfigError, match=r"layout='craftenv' expects a task with a fixed start"):
+        CraftEnv(tiny, layout="craftenv")
+    with pytest.raises(ConfigError, match=r"expected task in .* or a Task, got int"):
+        CraftEnv(3)
 
 
 @pytest.mark.slow

@@ -1,5 +1,7 @@
 from __future__ import annotations
 
+import dataclasses
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -181,6 +183,36 @@ def test_errors_say_what_was_expected():
             SokobanEnv(**bad)
     with pytest.raises(ConfigError, match="no solvable"):
         generate_room(4, 4, 3, np.random.default_rng(0), max_tries=5)
+
+
+def test_a_given_room_is_checked_before_it_is_played():
+    expect = r"SokobanEnv.reset: expected options\['room'\] to be a room with "
+    two = SokobanEnv(dim_room=(5, 5), num_boxes=2)
+    with pytest.raises(ConfigError, match=expect + r"num_boxes=2 boxes .* got 1 boxes and 1 "):
+        two.reset(options={"room": LINE})  # it would terminate with success 0.0
+    env = SokobanEnv(dim_room=(5, 5))
+    no_border = _room(["@$.  ", "#   #", "#   #", "#   #", "#####"])
+    # it would walk the player off the grid through negative indices
+    with pytest.raises(ConfigError, match=expect + r"a wall border, got no wall at \[\(0, 0\)"):
+        env.reset(options={"room": no_border})
+    two_targets = _room(["#####", "#@$.#", "#  .#", "#   #", "#####"])
+    with pytest.raises(ConfigError, match=expect + r"num_boxes=1 boxes .* 1 boxes and 2 targets"):
+        env.reset(options={"room": two_targets})
+    for field, value, name in (
+        ("player", (1, 0), "player"),  # in the wall border
+        ("player", (9, 9), "player"),  # off the grid
+        ("boxes", frozenset({(2, 0)}), "box"),
+    ):
+        room = dataclasses.replace(LINE, **{field: value})
+        with pytest.raises(ConfigError, match=expect + rf"every {name} on a floor cell .* got a"):
+            env.reset(options={"room": room})
+    inner_wall = dataclasses.replace(LINE, walls=LINE.walls | {(2, 2)}, player=(2, 2))
+    with pytest.raises(ConfigError, match=r"every player on a floor cell .* at \(2, 2\)"):
+        env.reset(options={"room": inner_wall})
+    with pytest.raises(ConfigError, match=r"player is not on a box, got both at \(1, 2\)"):
+        env.reset(options={"room": dataclasses.replace(LINE, player=(1, 2))})
+    obs, _ = env.reset(options={"room": LINE})  # a valid room still plays
+    assert env.step(5)[2]
 
 
 def test_generator_is_a_function_of_the_rng_state():

@@ -19,6 +19,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from pbrl_gym.errors import ConfigError
+
 __all__ = ["Task", "TASKS", "TASK_NAMES"]
 
 Cell = tuple[int, int, int]
@@ -46,6 +48,79 @@ class Task:
     """CraftEnv's start layout: the car's ``(x, y, yaw)`` at level 0."""
     size: tuple[int, int, int] = (4, 4, 3)
     """``(width, length, levels)`` of the site."""
+
+    def __post_init__(self) -> None:
+        who = f"Task {self.name!r}: expected"
+        if len(self.size) != 3 or not all(isinstance(n, int) and n >= 1 for n in self.size):
+            raise ConfigError(f"{who} size=(width, length, levels) of ints >= 1, got {self.size}.")
+        for name in ("num_blocks", "num_slopes"):
+            n = getattr(self, name)
+            if isinstance(n, bool) or not isinstance(n, int) or n < 0:
+                raise ConfigError(f"{who} an int {name} >= 0, got {n!r}.")
+        if not self.blocks and not self.slopes:
+            raise ConfigError(f"{who} a blueprint with at least one block or slope, got none.")
+        w, length, levels = self.size
+        cells = list(self.blocks) + [c for pair in self.slopes for c in pair]
+        for cell in cells:
+            if len(cell) != 3 or not all(0 <= v < n for v, n in zip(cell, self.size, strict=True)):
+                raise ConfigError(
+                    f"{who} blueprint cells (x, y, level) inside the size {self.size} "
+                    f"(0 <= x < {w}, 0 <= y < {length}, 0 <= level < {levels}), got {cell}."
+                )
+        if len(set(cells)) != len(cells):
+            twice = sorted({c for c in cells if cells.count(c) > 1})
+            raise ConfigError(f"{who} one part per blueprint cell, got several at {twice}.")
+        for x, y, z in cells:
+            if z > 0 and (x, y, z - 1) not in self.blocks:
+                raise ConfigError(
+                    f"{who} every blueprint part above level 0 to rest on a blueprint block, "
+                    f"got {(x, y, z)} with no block at {(x, y, z - 1)}."
+                )
+        for body, foot in self.slopes:
+            dx, dy, dz = (f - b for f, b in zip(foot, body, strict=True))
+            if dz != 0 or abs(dx) + abs(dy) != 1:
+                raise ConfigError(
+                    f"{who} each slope's foot in a cell next to its body on the same level, got "
+                    f"body {body} and foot {foot}."
+                )
+        if self.num_blocks < len(self.blocks) or self.num_slopes < len(self.slopes):
+            raise ConfigError(
+                f"{who} at least as many loose objects as the blueprint uses "
+                f"(num_blocks >= {len(self.blocks)}, num_slopes >= {len(self.slopes)}), got "
+                f"num_blocks={self.num_blocks}, num_slopes={self.num_slopes}."
+            )
+        off = w * length - len(self.footprint)
+        if self.num_blocks + self.num_slopes > off:
+            raise ConfigError(
+                f"{who} the loose objects to fit on the {off} ground cells off the blueprint "
+                f"(a random start puts them there), got num_blocks + num_slopes = "
+                f"{self.num_blocks + self.num_slopes}."
+            )
+        self._check_fixed_layout()
+
+    def _check_fixed_layout(self) -> None:
+        """CraftEnv's start layout, if given: the task's objects on distinct ground cells."""
+        if not self.fixed_blocks and not self.fixed_slopes:
+            return
+        who = f"Task {self.name!r}: expected"
+        if (len(self.fixed_blocks), len(self.fixed_slopes)) != (self.num_blocks, self.num_slopes):
+            raise ConfigError(
+                f"{who} a fixed layout of num_blocks={self.num_blocks} blocks and "
+                f"num_slopes={self.num_slopes} slopes, got {len(self.fixed_blocks)} and "
+                f"{len(self.fixed_slopes)}."
+            )
+        w, length, _ = self.size
+        spots = list(self.fixed_blocks) + [s[:2] for s in self.fixed_slopes]
+        for x, y in spots + [self.fixed_car[:2]]:
+            if not (0 <= x < w and 0 <= y < length):
+                raise ConfigError(
+                    f"{who} fixed positions on the {w} x {length} ground, got {(x, y)}."
+                )
+        if len(set(spots)) != len(spots):
+            raise ConfigError(f"{who} one fixed object per ground cell, got {spots}.")
+        dirs = [s[2] for s in self.fixed_slopes] + [self.fixed_car[2]]
+        if not all(d in range(4) for d in dirs):
+            raise ConfigError(f"{who} fixed slope directions and car yaw in 0-3, got {dirs}.")
 
     @property
     def num_parts(self) -> int:

@@ -17,7 +17,8 @@ Observation (``observation="grid"``, the default): a float32 vector in ``[0, 1]`
   slope (4, one-hot) and whether it is on a ramp (1).
 
 With ``observation="image"`` it is the :func:`~pbrl_gym.envs.craft.render.render_site`
-picture at 4 pixels per cell, ``(16, 50, 3)`` float32 divided by 255.
+picture at 4 pixels per cell, ``(16, 50, 3)`` float32 divided by 255; distinct states give
+distinct pictures, except for the heading of a car carrying a slope, which no rule reads.
 
 Reward (CraftEnv's ``GoalEnv``): the change of the potential
 ``phi(s) = part_reward * built(s) + complete_reward * [built(s) == parts]``, where ``built``
@@ -118,6 +119,10 @@ class CraftEnv(gym.Env[np.ndarray, np.int64]):
                     f"CraftEnv: expected task in {sorted(TASKS)} or a Task, got {task!r}."
                 )
             task = TASKS[task]
+        elif not isinstance(task, Task):
+            raise ConfigError(
+                f"CraftEnv: expected task in {sorted(TASKS)} or a Task, got {type(task).__name__}."
+            )
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ConfigError(
                 f"CraftEnv: expected render_mode in {self.metadata['render_modes']} or None, "
@@ -129,6 +134,12 @@ class CraftEnv(gym.Env[np.ndarray, np.int64]):
             )
         if layout not in _LAYOUTS:
             raise ConfigError(f"CraftEnv: expected layout in {list(_LAYOUTS)}, got {layout!r}.")
+        if layout == "craftenv" and not (task.fixed_blocks or task.fixed_slopes):
+            raise ConfigError(
+                f"CraftEnv: layout='craftenv' expects a task with a fixed start layout "
+                f"(fixed_blocks, fixed_slopes), got task {task.name!r} without one; use "
+                "layout='random'."
+            )
         if isinstance(tile, bool) or not isinstance(tile, int) or tile < 2:
             raise ConfigError(f"CraftEnv: expected an int tile >= 2 pixels, got {tile!r}.")
         self.task = task

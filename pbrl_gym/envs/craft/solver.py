@@ -1,12 +1,18 @@
-"""A scripted solver that builds a task's blueprint from any start, to prove the tasks
+"""A scripted solver that builds a task's blueprint from a reset start, to show the tasks
 solvable and to give their best return.
 
-It places the level-0 blueprint blocks first, then each slope (lift it, carry it to the body
-cell, turn it until its foot points the blueprint's way, drop, unfold), then the upper blocks,
-which the car carries up the ramp. Every drive is a breadth-first search over the car's poses
-under the real dynamics (:meth:`Site.apply`), so a plan is a sequence of env actions. The plan
-is not always the shortest; with this reward (no step cost) every complete build has the same
-return, :func:`best_return`.
+It places the level-0 blueprint blocks, then each slope (lift it, carry it to the body cell,
+turn it until its foot points the blueprint's way, drop, unfold), then the upper blocks, which
+the car carries up the ramp. When a stage gets stuck (a loaded car drives under nothing, so
+placed parts and loose objects can wall a cell off) it backtracks: each part may come from any
+loose object, nearest first, the ground blocks may go in any order, and the slopes before
+them. Every drive is a breadth-first search over the car's poses under the real dynamics
+(:meth:`Site.apply`), so a plan is a sequence of env actions.
+
+It builds every random start of seeds 0-1999 of the three tasks and CraftEnv's fixed layouts,
+but it is not a complete planner: a :class:`~pbrl_gym.errors.ConfigError` from it does not
+prove a start unsolvable. A plan is not always the shortest; with this reward (no step cost)
+every complete build has the same return, :func:`best_return`.
 
 Example:
     >>> from pbrl_gym.envs.craft.env import CraftEnv
@@ -21,7 +27,8 @@ Example:
 from __future__ import annotations
 
 from collections import deque
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from itertools import permutations
 
 from pbrl_gym.envs.craft.blueprints import Task
 from pbrl_gym.envs.craft.dynamics import (
@@ -84,39 +91,63 @@ def drive(site: Site, goal: Callable[[Site], bool]) -> list[int] | None:
     return actions[::-1]
 
 
-def _do(site: Site, plan: list[int], action: int) -> None:
-    if not site.apply(action):
-        raise AssertionError(f"solver: action {action} was refused")
-    plan.append(action)
+Cell = tuple[int, int, int]
+Job = tuple[int, Cell, int]  # (kind carried, cell it goes to, direction of a slope's foot)
 
 
-def _fetch(site: Site, kind: int, keep: set[tuple[int, int, int]], plan: list[int]) -> None:
-    """Drive under the nearest liftable object of ``kind`` not in ``keep`` and lift it."""
+def _arrivals(
+    site: Site, kind: int, keep: set[Cell], cell: Cell
+) -> Iterator[tuple[Site, list[int]]]:
+    """Each way to lift a loose object of ``kind`` (not in ``keep``) and drive it to ``cell``,
+    nearest object first: ``(the site on arrival, the actions)``. A loaded car drives under
+    nothing, so a nearer object may be walled in where a farther one is not."""
 
-    def under_loose(s: Site) -> bool:
-        cell = (s.x, s.y, s.z)
-        return (
-            not s.on_ramp
-            and s.cells[cell] == kind
-            and cell not in keep
-            and s.free_above(s.x, s.y, s.z)
-        )
+    def at(target: Cell) -> Callable[[Site], bool]:
+        return lambda s: not s.on_ramp and (s.x, s.y, s.z) == target
 
-    moves = drive(site, under_loose)
-    if moves is None:
-        raise ConfigError(f"solve: no reachable loose object of kind {kind} on this site.")
-    plan.extend(moves)
-    _do(site, plan, LIFT)
+    routes = []
+    for x, y, z in zip(*(site.cells == kind).nonzero(), strict=True):
+        obj = (int(x), int(y), int(z))
+        if obj in keep or not site.free_above(*obj):
+            continue
+        trial = site.copy()
+        moves = drive(trial, at(obj))
+        if moves is not None:
+            routes.append((len(moves), obj, moves, trial))
+    for _, _, moves, trial in sorted(routes, key=lambda r: r[:2]):
+        trial.apply(LIFT)
+        more = drive(trial, at(cell))
+        if more is not None:
+            yield trial, [*moves, LIFT, *more]
 
 
-def _deliver(site: Site, cell: tuple[int, int, int], plan: list[int]) -> None:
-    def at(s: Site) -> bool:
-        return not s.on_ramp and (s.x, s.y, s.z) == cell
+def _place(site: Site, job: Job) -> list[int] | None:
+    """Put the carried object down at the car's cell (a slope turned to ``job``'s direction and
+    unfolded); ``None`` if the dynamics refuse."""
+    kind, cell, d = job
+    actions = [ROTATE_LEFT] * ((d - site.load_dir) % 4) if kind == FOLDED else []
+    actions += [DROP, UNFOLD] if kind == FOLDED else [DROP]
+    for a in actions:
+        if not site.apply(a):
+            return None
+    return actions if kind == BLOCK or site.cells[cell] == BODY else None
 
-    moves = drive(site, at)
-    if moves is None:
-        raise ConfigError(f"solve: the car cannot reach {cell} with its load.")
-    plan.extend(moves)
+
+def _search(site: Site, jobs: list[Job], placed: set[Cell]) -> list[int] | None:
+    """Actions that carry out ``jobs`` in order from ``site``, backtracking over which loose
+    object each job takes; ``None`` if there are none."""
+    if not jobs:
+        return []
+    job = jobs[0]
+    kind, cell, _ = job
+    for trial, actions in _arrivals(site, kind, placed if kind == BLOCK else set(), cell):
+        finish = _place(trial, job)
+        if finish is None:
+            continue
+        rest = _search(trial, jobs[1:], placed | {cell} if kind == BLOCK else placed)
+        if rest is not None:
+            return actions + finish + rest
+    return None
 
 
 def solve(site: Site, task: Task) -> list[int]:
@@ -131,7 +162,7 @@ def solve(site: Site, task: Task) -> list[int]:
 
     Raises:
         ConfigError: if the start is not one this solver handles (a load, parts in place) or
-            a part cannot be reached.
+            no order of its stages builds the blueprint from it.
     """
     if site.load != EMPTY or site.on_ramp or site.parts_built(task):
         raise ConfigError(
@@ -139,31 +170,19 @@ def solve(site: Site, task: Task) -> list[int]:
             f"place, got load={site.load}, on_ramp={site.on_ramp}, "
             f"parts_built={site.parts_built(task)}; solve from a reset state."
         )
-    s = site.copy()
-    plan: list[int] = []
-    placed: set[tuple[int, int, int]] = set()
-    for cell in sorted(task.blocks, key=lambda c: c[2]):
-        if cell[2] > 0:
-            continue
-        _fetch(s, BLOCK, placed, plan)
-        _deliver(s, cell, plan)
-        _do(s, plan, DROP)
-        placed.add(cell)
+    slopes: list[Job] = []
     for body, foot in task.slopes:
-        step = (foot[0] - body[0], foot[1] - body[1])
-        d = DIRECTIONS.index(step)
-        _fetch(s, FOLDED, set(), plan)
-        _deliver(s, body, plan)
-        while s.load_dir != d:
-            _do(s, plan, ROTATE_LEFT)
-        _do(s, plan, DROP)
-        _do(s, plan, UNFOLD)
-        assert s.cells[body] == BODY
-    for cell in sorted(task.blocks, key=lambda c: c[2]):
-        if cell[2] == 0:
-            continue
-        _fetch(s, BLOCK, placed, plan)
-        _deliver(s, cell, plan)
-        _do(s, plan, DROP)
-        placed.add(cell)
-    return plan
+        slopes.append((FOLDED, body, DIRECTIONS.index((foot[0] - body[0], foot[1] - body[1]))))
+    upper = [(BLOCK, c, -1) for c in sorted(task.blocks, key=lambda c: c[2]) if c[2] > 0]
+    ground = [c for c in task.blocks if c[2] == 0]
+    for order in permutations(ground):
+        blocks: list[Job] = [(BLOCK, c, -1) for c in order]
+        for jobs in (blocks + slopes + upper, slopes + blocks + upper):
+            plan = _search(site.copy(), jobs, set())
+            if plan is not None:
+                return plan
+    raise ConfigError(
+        f"solve: no build of {task.name!r} from this start was found (the ground blocks in any "
+        "order, before or after the slopes, then the upper blocks; each part from any loose "
+        "object). The start may still be solvable by other plans."
+    )

@@ -66,7 +66,9 @@ class SokobanEnv(gym.Env[np.ndarray, np.int64]):
         observation: ``"rgb"`` (one RGB pixel per cell, the default) or ``"one_hot"`` (one
             channel per cell content).
 
-    ``reset(options={"room": room})`` starts from a given :class:`Room` instead of a random one.
+    ``reset(options={"room": room})`` starts from a given :class:`Room` instead of a random one:
+    of size ``dim_room`` with a wall border, ``num_boxes`` boxes and as many targets, and the
+    player and the boxes on distinct floor cells.
 
     Example:
         >>> env = SokobanEnv(dim_room=(5, 5), num_boxes=1)
@@ -150,11 +152,8 @@ class SokobanEnv(gym.Env[np.ndarray, np.int64]):
         room = (options or {}).get("room")
         if room is None:
             room = generate_room(*self.dim_room, self.num_boxes, self.np_random)
-        elif not isinstance(room, Room) or (room.height, room.width) != self.dim_room:
-            raise ConfigError(
-                f"SokobanEnv.reset: expected options['room'] to be a Room of size "
-                f"{self.dim_room}, got {room!r}."
-            )
+        else:
+            self._check_room(room)
         grid = np.full(self.dim_room, _FLOOR, np.int64)
         for cell in room.walls:
             grid[cell] = _WALL
@@ -168,6 +167,36 @@ class SokobanEnv(gym.Env[np.ndarray, np.int64]):
         self._player = room.player
         grid[self._player] = _PLAYER_ON_TARGET if self._player in self._targets else _PLAYER
         return self._observe(grid), self._info()
+
+    def _check_room(self, room: Any) -> None:
+        """Raise :class:`ConfigError` unless ``room`` is one this env can play (see the class)."""
+        who = "SokobanEnv.reset: expected options['room'] to be"
+        if not isinstance(room, Room) or (room.height, room.width) != self.dim_room:
+            raise ConfigError(f"{who} a Room of size {self.dim_room}, got {room!r}.")
+        if not len(room.boxes) == len(room.targets) == self.num_boxes:
+            raise ConfigError(
+                f"{who} a room with num_boxes={self.num_boxes} boxes and as many targets, got "
+                f"{len(room.boxes)} boxes and {len(room.targets)} targets; build the env with "
+                f"num_boxes={len(room.boxes)} for this room."
+            )
+        h, w = self.dim_room
+        border = {(r, c) for r in range(h) for c in range(w) if r in (0, h - 1) or c in (0, w - 1)}
+        if not border <= room.walls:
+            raise ConfigError(
+                f"{who} a room with a wall border, got no wall at {sorted(border - room.walls)}."
+            )
+        cells = {"player": [room.player], "box": sorted(room.boxes), "target": sorted(room.targets)}
+        for name, where in cells.items():
+            for r, c in where:
+                if not (0 <= r < h and 0 <= c < w) or (r, c) in room.walls:
+                    raise ConfigError(
+                        f"{who} a room with every {name} on a floor cell inside the walls, got "
+                        f"a {name} at {(r, c)}."
+                    )
+        if room.player in room.boxes:
+            raise ConfigError(
+                f"{who} a room whose player is not on a box, got both at {room.player}."
+            )
 
     def _free(self, cell: tuple[int, int]) -> bool:
         return self._grid[cell] in (_FLOOR, _TARGET)

@@ -28,7 +28,7 @@ import gymnasium as gym
 import numpy as np
 import torch
 
-from agents.common.checkpoint import check_env_spaces, env_spaces, rebuild
+from agents.common.checkpoint import check_env_spaces, rebuild
 from agents.common.feedback import run_feedback
 from agents.common.interrupt import stop_point
 from agents.common.loop_state import LoopState
@@ -374,7 +374,6 @@ class DiscreteAgent(LoopState):
         spaces and its preference state (reward model, labelled pairs, counters)."""
         return {
             **self._loop_state(),
-            "env_spaces": env_spaces(self.env),
             "q": self.nets.q.state_dict(),
             "q_target": self.nets.target.state_dict(),
             "optimizer": self.optimizer.state_dict(),

@@ -17,7 +17,7 @@ import gymnasium as gym
 import numpy as np
 import torch
 
-from agents.common.checkpoint import FORMAT, save_atomic
+from agents.common.checkpoint import FORMAT, env_spaces, save_atomic
 from agents.common.entropy import StateEntropyReward
 from agents.common.episodes import EpisodeStats
 from agents.common.feedback import FeedbackSchedule
@@ -85,6 +85,7 @@ class LoopState:
             "config": self.cfg.to_dict(),
             "seed": self.seed,
             "env_spec": self.env_spec,
+            "env_spaces": env_spaces(self.env),  # checked when restored into an env
             "entropy_rms": self.entropy.rms.state_dict(),
             "rng": self.rng.bit_generator.state,
             "num_steps": self.num_steps,

@@ -5,12 +5,14 @@ from __future__ import annotations
 import gymnasium as gym
 import pytest
 
+import agents
 from agents import STAR, SACTrue
+from agents.registry import CheckpointError
 from agents.discrete_agents import STARDQN, DiscreteAgentConfig, DQNConfig, TrueRewardDQN
 from pbrl_gym.errors import ConfigError
 
 LOOP_KEYS = {
-    "algo", "format", "config", "seed", "env_spec", "entropy_rms", "rng", "num_steps",
+    "algo", "format", "config", "seed", "env_spec", "env_spaces", "entropy_rms", "rng", "num_steps",
     "num_episodes", "reward_learning_started", "reward_scale", "preference",
 }  # fmt: skip
 
@@ -44,3 +46,14 @@ def test_both_families_checkpoint_and_restore_the_same_loop_state(build):
     assert fresh.rng.random() == agent.rng.random()  # the generator goes on where it stopped
     # The resumed run starts a new episode, seeded from the episode count.
     assert fresh._obs is None and fresh._reset_seed == 4 + 1 + agent.num_episodes
+
+
+@pytest.mark.parametrize(
+    "build, other",
+    [(_continuous, "MountainCarContinuous-v0"), (_discrete, "CliffWalking-v1")],
+)
+def test_both_families_refuse_a_checkpoint_for_an_env_of_other_spaces(build, other, tmp_path):
+    agent = build()
+    agent.save(tmp_path / "a.pt")
+    with pytest.raises(CheckpointError, match=rf"the env given, {other}, has observations"):
+        agents.load(tmp_path / "a.pt", env=gym.make(other))

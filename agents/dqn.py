@@ -403,5 +403,9 @@ class DiscreteAgent(LoopState):
     def from_checkpoint(
         cls, checkpoint: dict[str, Any], env: gym.Env | None = None, device: str | None = None
     ) -> DiscreteAgent:
-        """Rebuild an agent from :meth:`state_dict` output (used by ``agents.load``)."""
+        """Rebuild an agent from :meth:`state_dict` output (used by ``agents.load``). A
+        checkpoint from before ``temperature_units`` keeps the units it was trained in."""
+        config = checkpoint.get("config")
+        if isinstance(config, dict) and "temperature_units" not in config:
+            checkpoint = {**checkpoint, "config": {**config, "temperature_units": "scaled"}}
         return rebuild(cls, checkpoint, DiscreteAgentConfig.from_dict, env, device)

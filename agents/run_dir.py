@@ -13,6 +13,7 @@ from __future__ import annotations
 import json
 import os
 import pickle
+import sqlite3
 import sys
 from dataclasses import replace
 from typing import Any
@@ -97,11 +98,18 @@ def _refuse_to_remove_answers(out: str) -> None:
     """Raise ConfigError when the ``web_queue.sqlite`` in ``out`` holds people's answers."""
     from pbrl_gym.human.queue import LabelQueue
 
-    queue = LabelQueue(os.path.join(out, "web_queue.sqlite"))
     try:
-        answers = len(queue.answers())
-    finally:
-        queue.close()
+        queue = LabelQueue(os.path.join(out, "web_queue.sqlite"))
+        try:
+            answers = len(queue.answers())
+        finally:
+            queue.close()
+    except (PbRLError, sqlite3.DatabaseError) as exc:
+        raise ConfigError(
+            f"--out {out} --overwrite: web_queue.sqlite cannot be read ({exc}), so whether it "
+            "holds people's answers is unknown, and --overwrite does not delete it. Move it "
+            "(with clips/) elsewhere, or choose another --out."
+        ) from None
     if answers:
         raise ConfigError(
             f"--out {out} --overwrite: web_queue.sqlite holds {answers} "
@@ -168,6 +176,21 @@ def _same(a: Any, b: Any) -> bool:
     return as_list(a) == as_list(b)
 
 
+def _same_option(name: str, given: Any, saved: Any, resume: str) -> bool:
+    """Whether a typed TrainSpec option matches the run's: ``--out`` as a path (the run's folder
+    when it had none), ``--env-kwargs`` as the keyword arguments it gives (the env's defaults
+    the run filled in may be left out), anything else by value."""
+    if name == "out":
+        return os.path.realpath(given) in {os.path.realpath(p) for p in (saved or resume, resume)}
+    if name == "env_kwargs" and isinstance(given, str) and saved is not None:
+        try:
+            mine, theirs = json.loads(given), json.loads(saved)
+        except ValueError:
+            return False
+        return isinstance(mine, dict) and all(theirs.get(k) == v for k, v in mine.items())
+    return _same(given, saved)
+
+
 def resume_spec(resume: str, given: dict[str, Any], settings: dict[str, Any]) -> TrainSpec:
     """The spec that ``pbrl-gym train --resume DIR`` continues: the run's saved one, with the
     options of :data:`RESUME_FLAGS` that the command line ``given`` names.
@@ -181,13 +204,15 @@ def resume_spec(resume: str, given: dict[str, Any], settings: dict[str, Any]) ->
         ConfigError: A typed option outside :data:`RESUME_FLAGS` whose value differs from the
             run's (repeating the run's own value is accepted), or ``steps`` below the run's.
     """
-    old, _ = read_saved(resume)
+    old, saved = read_saved(resume)
     changed = [
         f"--{n.replace('_', '-')} {v} (the run's: {getattr(old, n)})"
         for n, v in given.items()
-        if n not in RESUME_FLAGS and not _same(v, getattr(old, n))
+        if n not in RESUME_FLAGS and not _same_option(n, v, getattr(old, n), resume)
     ]
-    saved_settings = {**old.preference, **old.agent}
+    # a setting the run did not type may be typed with the value it resolved to
+    resolved = {**(saved.get("env_spec", {}).get("preference") or {}), **old.preference}
+    saved_settings = {**resolved, **old.agent}
     changed += [
         f"--{n.replace('_', '-')} {v} (the run's: {saved_settings.get(n, 'unset')})"
         for n, v in settings.items()
@@ -204,8 +229,12 @@ def resume_spec(resume: str, given: dict[str, Any], settings: dict[str, Any]) ->
     return replace(old, out=resume, **{"steps": old.steps, **taken})
 
 
-def resumed_spec(spec: TrainSpec, resume: str) -> tuple[TrainSpec, dict[str, Any]]:
+def resumed_spec(spec: TrainSpec | None, resume: str) -> tuple[TrainSpec, dict[str, Any]]:
+    """The spec a resumed run trains with (see :func:`agents.train.train`), and its parsed
+    config.json."""
     old, saved = read_saved(resume)
+    if spec is None:
+        spec = replace(old, eval_every=old.eval_every or max(old.steps // 10, 1))
     if spec.steps < old.steps:
         raise ConfigError(
             f"--resume {resume!r}: --steps {spec.steps} is fewer than the run's {old.steps}; a "

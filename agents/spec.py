@@ -428,8 +428,12 @@ def saved_spec(config: dict[str, Any]) -> TrainSpec:
             f"version {SPEC_FORMAT}. Start the run again (or resume it with the pbrl-gym "
             "version that wrote it)."
         )
+    values = dict(config["spec"])
+    if values.get("teacher", "scripted") != "web":  # an earlier version kept them; unused
+        defaults = {f.name: f.default for f in fields(TrainSpec) if f.name.startswith("label_")}
+        values.update({k: d for k, d in defaults.items() if k in values})
     try:
-        return TrainSpec(**config["spec"])
+        return TrainSpec(**values)
     except TypeError as exc:  # a field this version does not have
         raise ConfigError(
             f"config.json's spec does not fit this pbrl-gym's TrainSpec ({exc}); start the run "

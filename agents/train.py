@@ -222,14 +222,16 @@ def _recording_env_kwargs(probe: gym.Env, env_kwargs: dict[str, Any]) -> dict[st
     return web_env_kwargs(probe, env_kwargs)  # the labelling page's rule
 
 
-def train(spec: TrainSpec, resume: str | None = None, overwrite: bool = False) -> dict[str, float]:
+def train(
+    spec: TrainSpec | None = None, resume: str | None = None, overwrite: bool = False
+) -> dict[str, float]:
     """Run (or, with ``resume=DIR``, continue) a training run; returns the final evaluation.
 
     Args:
-        spec: Run options; with ``resume`` only the fields of
-            :data:`~agents.run_dir.RESUME_FLAGS` are taken from it (``steps``: the steps to
-            reach, at least the run's), the rest from ``DIR/config.json``;
-            :func:`~agents.run_dir.resume_spec` gives the run's own spec to start from.
+        spec: Run options. With ``resume``: None continues the run as it was planned; a spec
+            gives the fields of :data:`~agents.run_dir.RESUME_FLAGS` (``steps``: the steps to
+            reach, at least the run's), the rest coming from ``DIR/config.json``
+            (:func:`~agents.run_dir.resume_spec` gives the run's own spec to change them in).
         resume: Folder of a stopped run.
         overwrite: Replace an earlier run in ``spec.out`` (otherwise refused).
 
@@ -242,6 +244,8 @@ def train(spec: TrainSpec, resume: str | None = None, overwrite: bool = False) -
     saved: dict[str, Any] = {}
     if resume is not None:
         spec, saved = resumed_spec(spec, resume)
+    elif spec is None:
+        raise ConfigError("train: expected a TrainSpec, or resume=DIR to continue a run.")
     out = spec.out_dir
     if os.path.exists(out) and not os.path.isdir(out):
         raise ConfigError(f"--out {out!r}: expected a folder (or a new path); it is a file.")
@@ -277,11 +281,12 @@ def train(spec: TrainSpec, resume: str | None = None, overwrite: bool = False) -
         train_kwargs = web_env_kwargs(probe, env_kwargs)
     eval_kwargs = _recording_env_kwargs(probe, env_kwargs) if spec.rerun else env_kwargs
     probe.close()
-    pref = preference_config(spec)
-    env_spec = {
-        "env_id": spec.env, "seed": spec.seed,
-        "preference": None if pref is None else pref.to_dict(),
-    }  # fmt: skip
+    if resume is not None and "preference" in saved.get("env_spec", {}):
+        preference = saved["env_spec"]["preference"]  # as resolved at the start (recent_window)
+    else:
+        pref = preference_config(spec)
+        preference = None if pref is None else pref.to_dict()
+    env_spec = {"env_id": spec.env, "seed": spec.seed, "preference": preference}
     if train_kwargs:
         env_spec["env_kwargs"] = train_kwargs
     env = make_env(**env_spec)

@@ -57,11 +57,18 @@ def _fsync_file(path: str) -> None:
 
 
 def _fsync_folder(folder: str) -> None:
-    """Flush ``folder``'s entries (the rename) to disk; folders cannot be opened on Windows."""
+    """Flush ``folder``'s entries (the rename) to disk, where the file system can: folders
+    cannot be opened on Windows, and some network or FUSE mounts refuse to sync one. The file
+    is already in place then, so a refusal is no failure of the write."""
     if os.name == "nt":
         return
-    fd = os.open(folder, os.O_RDONLY)
+    try:
+        fd = os.open(folder, os.O_RDONLY)
+    except OSError:
+        return
     try:
         os.fsync(fd)
+    except OSError:
+        pass
     finally:
         os.close(fd)

@@ -630,3 +630,39 @@ def test_agent_settings_help_names_the_defaults_that_differ_between_algorithms(c
     assert "half the stored transitions for star and star-no-*, 0 for the others" in text
     assert "3 on TD3 backbones, 1 on SAC backbones and the discrete agents" in text
     assert "default 0]" not in text.split("--critic-warmup")[1][:400]
+
+
+def test_resume_keeps_the_recent_window_and_takes_paths_and_resolved_values(tmp_path, capsys):
+    out = tmp_path / "run"
+    argv = ["train", "--env", "Pendulum-v1", "--steps", "300", "--out", str(out), "--no-rerun",
+            *TINY, "--sampler", "recent"]  # fmt: skip
+    assert main(argv) == 0
+    window = json.loads((out / "config.json").read_text())["env_spec"]["preference"]
+    assert window["recent_window"] == 50  # schedule_for(300)'s feedback_every
+    # the folder written another way, and a setting at the value the run resolved it to
+    again = ["train", "--resume", f"{out}/", "--out", f"{out}/.", "--margin", "0.05",
+             "--steps", "2000", "--eval-every", "30", "--no-progress"]  # fmt: skip
+    assert main(again) == 2  # --eval-every is not the run's
+    assert "--eval-every 30 (the run's: None)" in capsys.readouterr().err
+    assert main(again[:-5] + ["--steps", "400", "--no-progress"]) == 0
+    config = json.loads((out / "config.json").read_text())
+    assert config["env_spec"]["preference"]["recent_window"] == 50  # not schedule_for(400)'s
+
+
+def test_train_from_python_continues_a_run_as_planned(finished_run, tmp_path):
+    from agents.train import train
+
+    run = tmp_path / "copy"
+    shutil.copytree(finished_run, run)
+    (run / "eval.json").unlink()
+    summary = train(resume=str(run))
+    assert summary["steps"] == 50
+
+
+def test_a_run_saved_with_unused_label_options_still_resumes(finished_run, tmp_path):
+    run = tmp_path / "copy"
+    shutil.copytree(finished_run, run)
+    config = json.loads((run / "config.json").read_text())
+    config["spec"]["label_timeout"] = 5.0  # an earlier version kept it for a scripted run
+    (run / "config.json").write_text(json.dumps(config))
+    assert main(["train", "--resume", str(run), "--no-progress"]) == 0

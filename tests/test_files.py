@@ -34,3 +34,19 @@ def test_a_saved_file_reaches_the_disk_before_it_replaces_the_old_one(tmp_path, 
     assert events == [("fsync", written), ("replace", written), ("fsync", folder)]
     assert torch.load(path, weights_only=False)["segment_length"] == 5
     assert not os.path.exists(f"{path}.tmp")
+
+
+def test_a_file_system_that_cannot_sync_a_folder_still_saves(tmp_path, monkeypatch):
+    import stat
+
+    fsync = os.fsync
+
+    def no_folder_sync(fd):  # as some network and FUSE mounts answer
+        if stat.S_ISDIR(os.fstat(fd).st_mode):
+            raise OSError(22, "Invalid argument")
+        fsync(fd)
+
+    monkeypatch.setattr(os, "fsync", no_folder_sync)
+    env = PreferenceEnv(gym.make("Pendulum-v1"), segment_length=5, seed=0)
+    env.save(tmp_path / "prefs.pt")
+    assert torch.load(tmp_path / "prefs.pt", weights_only=False)["segment_length"] == 5

@@ -115,10 +115,21 @@ def _time_limit(env_id: str) -> int | None:
     return None if registered is None else registered.max_episode_steps
 
 
-def _is_preference_based(algo: str) -> bool:
+_TRUE_REWARD_DROPS = ("pretrain_steps", "critic_warmup", "teacher", "label_timeout",
+                      "label_host", "label_port", "label_overlap")  # fmt: skip
+
+
+def _flags_for(algo: str, flags: dict[str, Any]) -> dict[str, Any]:
+    """The sweep's ``flags`` that apply to ``algo``: a true-reward algorithm (``sac-true``) takes
+    no preference setting, pre-training, critic warm-up or labelling page, and one that chooses
+    its own queries (``qpa``) no ``sampler``; ``pbrl-gym train`` would refuse them."""
     from agents.spec import TrainSpec, algo_of
 
-    return algo_of(TrainSpec(algo=algo)).preference is not None
+    info = algo_of(TrainSpec(algo=algo))
+    drop: set[str] = {"sampler"} if info.own_queries else set()
+    if info.preference is None:
+        drop |= set(preference_flags()) | set(_TRUE_REWARD_DROPS)
+    return {k: v for k, v in flags.items() if k not in drop}
 
 
 @dataclass(frozen=True)
@@ -170,8 +181,8 @@ def plan_trials(spec: SweepSpec, out: str | os.PathLike[str]) -> list[Trial]:
     that the first trials started cover all methods of the first task's first seed.
 
     An algorithm runs once per override that applies to it (:meth:`Override.applies_to`), or
-    once as itself when none does. Preference settings are left out of the trials of
-    true-reward algorithms (``sac-true``).
+    once as itself when none does. Flags that do not apply to an algorithm are left out of its
+    trials (:func:`_flags_for`: preference settings of ``sac-true``, ``sampler`` of ``qpa``).
 
     Raises:
         ConfigError: A trial whose flags ``pbrl-gym train`` would refuse (e.g. a margin for an
@@ -185,9 +196,7 @@ def plan_trials(spec: SweepSpec, out: str | os.PathLike[str]) -> list[Trial]:
                 own = [ov for ov in spec.overrides if ov.applies_to(algo, spec.baseline)]
                 for ov in own or [Override("")]:
                     method = f"{algo}+{ov.name}" if ov.name else algo
-                    flags = {**task.flags, **ov.flags}
-                    if not _is_preference_based(algo):
-                        flags = {k: v for k, v in flags.items() if k not in preference_flags()}
+                    flags = _flags_for(algo, {**task.flags, **ov.flags})
                     _check_trial(task.env, algo, seed, flags, f"{task.name}/{method}/seed-{seed}")
                     folder = os.path.join(os.fspath(out), task.name, method, f"seed-{seed}")
                     trials.append(

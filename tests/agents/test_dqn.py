@@ -295,6 +295,15 @@ def test_save_load_resume_keeps_counts_and_does_not_relabel_twice(tmp_path):
         STARDQN.from_checkpoint(old, env=_pref_env(labels=30, seed=9))
 
 
+def test_a_checkpoint_from_before_temperature_units_keeps_the_scaled_units():
+    agent = STARDQN(_pref_env(labels=30), _star_cfg(), seed=3)
+    assert agent.cfg.temperature_units == "reward_model"
+    state = agent.state_dict()
+    del state["config"]["temperature_units"]  # as an earlier version wrote it
+    loaded = STARDQN.from_checkpoint(state, env=_pref_env(labels=30, seed=9))
+    assert loaded.cfg.temperature_units == "scaled"
+
+
 def test_same_seed_same_agent():
     def run():
         agent = TrueRewardDQN(

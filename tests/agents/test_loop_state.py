@@ -7,8 +7,8 @@ import pytest
 
 import agents
 from agents import STAR, SACTrue
-from agents.registry import CheckpointError
 from agents.discrete_agents import STARDQN, DiscreteAgentConfig, DQNConfig, TrueRewardDQN
+from agents.registry import CheckpointError
 from pbrl_gym.errors import ConfigError
 
 LOOP_KEYS = {

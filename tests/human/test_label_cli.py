@@ -73,6 +73,10 @@ def test_overwrite_never_removes_answers_and_removes_an_unanswered_queue(tmp_pat
     assert [a["choice"] for a in queue.answers()] == ["left"]  # kept
     queue.close()
     assert json.loads((out / "config.json").read_text())["spec"]["seed"] == 1  # nothing replaced
+    (out / QUEUE_FILE).write_bytes(b"not a database, but maybe someone's answers")
+    assert main([*args, "--overwrite", "--seed", "2"]) == 2
+    assert "web_queue.sqlite cannot be read" in capsys.readouterr().err
+    assert (out / QUEUE_FILE).read_bytes().startswith(b"not a database")
 
 
 def test_label_refuses_a_folder_without_a_queue(tmp_path, capsys):

@@ -55,6 +55,16 @@ def test_true_reward_trials_get_no_preference_settings(tmp_path):
     assert dict(trial.flags) == {"steps": 300, "rerun": False}
 
 
+def test_flags_that_do_not_apply_to_an_algorithm_are_left_out_of_its_trials(tmp_path):
+    flags = {"steps": 300, "pretrain_steps": 50, "critic_warmup": 20, "sampler": "entropy"}
+    spec = parse_sweep({**SPEC, "algos": ["sac-true", "qpa", "pebble"], "overrides": [],
+                        "flags": flags})  # fmt: skip
+    by_algo = {t.algo: dict(t.flags) for t in plan_trials(spec, tmp_path) if t.seed == 3}
+    assert by_algo["sac-true"] == {"steps": 300}
+    assert "sampler" not in by_algo["qpa"] and by_algo["qpa"]["pretrain_steps"] == 50
+    assert by_algo["pebble"]["sampler"] == "entropy" and by_algo["pebble"]["critic_warmup"] == 20
+
+
 def test_a_setting_train_would_refuse_names_the_trial(tmp_path):
     spec = parse_sweep({**SPEC, "algos": ["star-no-pmr"], "overrides": [],
                         "flags": {"margin": 0.1}})  # fmt: skip

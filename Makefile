@@ -21,9 +21,12 @@ $(VENV)/.installed: pyproject.toml
 install: $(VENV)/.installed
 
 # The main job: STAR on HalfCheetah-v5 from 100 scripted preference labels (about 6 minutes on
-# 2 CPU cores); outputs in runs/star-HalfCheetah-v5-s0/.
+# 2 CPU cores); outputs in runs/star-HalfCheetah-v5-s0/. Run again, it continues a stopped run
+# (or evaluates the finished one again) from its checkpoint.
+MAIN_RUN := runs/star-HalfCheetah-v5-s0
 train: install
-	$(BIN)/pbrl-gym train
+	if [ -f $(MAIN_RUN)/checkpoint.pt ]; then $(BIN)/pbrl-gym train --resume $(MAIN_RUN); \
+	else $(BIN)/pbrl-gym train --overwrite; fi
 
 demo: install
 	$(BIN)/pbrl-gym demo

@@ -135,6 +135,7 @@ def make(
     """
     configure_headless_gl()
     try:
+        import dm_control.suite  # noqa: F401  (shimmy registers no task without it)
         import shimmy
     except ImportError as error:
         raise suite_not_installed("DeepMind Control", "dmc", env_id, error) from error

@@ -129,7 +129,10 @@ class RobosuiteEnv(gym.Env):
         self._fast_render = fast_render
         self._renderer: Any = None
         self._renderer_model: Any = None
-        self._rng_state = {"legacy": np.random.RandomState(0).get_state()}
+        # Unseeded, each instance draws its own placements (as Gymnasium's np_random does);
+        # reset(seed=...) reseeds them.
+        fresh = int(np.random.SeedSequence().generate_state(1)[0])
+        self._rng_state = {"legacy": np.random.RandomState(fresh).get_state()}
         with _global_numpy_state(self._rng_state):
             self._env = suite.make(
                 task,

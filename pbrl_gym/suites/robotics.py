@@ -158,4 +158,6 @@ class GoalSuccessInfo(SuccessInfo):
 
 
 def _success(env: gym.Env, info: dict[str, Any]) -> Any:
+    if "tasks_to_complete" in info:  # Franka Kitchen: every task of the episode is done
+        return not info["tasks_to_complete"]
     return info.get("success", info.get("is_success", False))

@@ -60,6 +60,11 @@ def test_cube_placement_follows_the_seed():
     assert len(first) == 3
     assert tuple(env.reset(seed=2)[0]) in first
     env.close()
+    # unseeded instances (the sub-envs of a vector env, say) do not replay one another
+    a, b = (make("robosuite/Lift-Panda", keys=["cube_pos"]) for _ in range(2))
+    assert not np.array_equal(a.reset()[0], b.reset()[0])
+    a.close()
+    b.close()
 
 
 def test_rgb_array_rendering_headless():

@@ -54,6 +54,20 @@ def test_success_is_reported_when_the_goal_is_reached():
     env.close()
 
 
+def test_franka_kitchen_succeeds_when_its_tasks_are_done():
+    import mujoco
+
+    env = make("FrankaKitchen-v1", tasks_to_complete=["microwave"])
+    env.reset(seed=0)
+    assert env.step(np.zeros(env.action_space.shape))[4]["success"] == 0.0
+    raw = env.unwrapped
+    raw.data.qpos[22], raw.data.qvel[:] = raw.goal["microwave"][0], 0.0  # the door at its goal
+    mujoco.mj_forward(raw.model, raw.data)
+    _, _, terminated, _, info = env.step(np.zeros(env.action_space.shape))
+    assert terminated and info["tasks_to_complete"] == [] and info["success"] == 1.0
+    env.close()
+
+
 def test_gymnasium_check_env(env):
     check_gymnasium(env)
 

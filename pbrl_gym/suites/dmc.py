@@ -9,7 +9,8 @@ The env comes from Shimmy's dm_control compatibility layer and is adapted as fol
 - Actions are a ``float32`` Box (cast to dm_control's ``float64``); rewards are Python
   floats; ``metadata["render_fps"]`` is the control frequency (``1 / control_timestep``).
 - Episodes are truncated by a ``TimeLimit`` at the task's own step limit (1000 for the
-  suite's tasks), so ``env.spec.max_episode_steps`` is set.
+  suite's tasks; a composer task's time limit over its control step), so
+  ``env.spec.max_episode_steps`` is set.
 - ``render_mode="rgb_array"`` renders ``width x height`` frames (128 x 128 by default) from
   ``camera_id`` (0, or 2 for ``quadruped`` as in dm_control's pixel benchmarks), with shadows,
   reflections and anti-aliasing off unless ``fast_render=False``.
@@ -24,7 +25,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from pbrl_gym.errors import UnknownEnvError
+from pbrl_gym.errors import ConfigError, UnknownEnvError
 from pbrl_gym.suites._common import (
     DEFAULT_RENDER_SIZE,
     FlattenDictObservation,
@@ -99,6 +100,17 @@ def _default_camera(env_id: str) -> int:
     return 2 if domain == "quadruped" else 0
 
 
+def _step_limit(raw: Any) -> float | None:
+    """Steps per episode of a dm_control env: a Control Suite task's ``_step_limit``, or a
+    composer task's time limit over its control timestep; None (or inf) without a limit."""
+    limit = getattr(raw, "_step_limit", None)
+    if limit is None and hasattr(raw, "_time_limit") and hasattr(raw, "control_timestep"):
+        limit = round(float(raw._time_limit) / float(raw.control_timestep()))
+        if not np.isfinite(float(raw._time_limit)):
+            return None
+    return limit
+
+
 def make(
     env_id: str,
     *,
@@ -153,13 +165,19 @@ def make(
             f"'dm_control/<domain>-<task>-v0'. {hint}Known ids include: "
             f"{', '.join(known[:8])}, ... ({len(known)} in all)."
         )
-    render_kwargs = {
-        "width": int(width),
-        "height": int(height),
-        "camera_id": _default_camera(env_id) if camera_id is None else int(camera_id),
-    }
+    from shimmy.dm_control_compatibility import DmControlCompatibilityV0
+
+    modes = DmControlCompatibilityV0.metadata["render_modes"]
+    if render_mode is not None and render_mode not in modes:
+        raise ConfigError(
+            f"make({env_id!r}, render_mode={render_mode!r}): expected one of {modes} or None."
+        )
+    render_kwargs: dict[str, Any] = {"width": int(width), "height": int(height)}
+    if render_mode != "multi_camera":  # Shimmy renders every camera there and takes no id
+        camera = _default_camera(env_id) if camera_id is None else int(camera_id)
+        render_kwargs["camera_id"] = camera
     env = gym.make(env_id, render_mode=render_mode, render_kwargs=render_kwargs, **kwargs)
-    step_limit = getattr(env.unwrapped._env, "_step_limit", None)
+    step_limit = _step_limit(env.unwrapped._env)
     if "max_episode_steps" not in kwargs and step_limit is not None and np.isfinite(step_limit):
         env = gym.wrappers.TimeLimit(env, int(step_limit))
     adapter = DMControlAdapter(env, fast_render=fast_render)

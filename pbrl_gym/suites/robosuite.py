@@ -252,7 +252,9 @@ def _register(env_id: str) -> None:
     if env_id in gym.registry:
         return
     task, robot = _parse(env_id)
-    tasks, robots = sorted(suite.ALL_ENVIRONMENTS), sorted(suite.ALL_ROBOTS)
+    # two-arm tasks need a bimanual robot pair, which an id names no way to give
+    tasks = sorted(t for t in suite.ALL_ENVIRONMENTS if not t.startswith("TwoArm"))
+    robots = sorted(suite.ALL_ROBOTS)
     if task not in tasks or robot not in robots:
         wrong = (
             f"task {task!r} is not one of {', '.join(tasks)}"
@@ -287,7 +289,8 @@ def make(env_id: str, **kwargs: Any) -> gym.Env:
 
     Raises:
         SuiteNotInstalledError: robosuite is not installed.
-        UnknownEnvError: unknown task or robot.
+        UnknownEnvError: unknown task or robot (two-arm tasks are not adapted).
+        ConfigError: a ``render_mode`` other than ``"rgb_array"``.
 
     Example:
         >>> env = make("robosuite/Lift-Panda")
@@ -295,4 +298,11 @@ def make(env_id: str, **kwargs: Any) -> gym.Env:
         (53,)
     """
     _register(env_id)
+    mode = kwargs.get("render_mode")
+    if mode is not None and mode not in RobosuiteEnv.metadata["render_modes"]:
+        # gym.make would wrap the env in HumanRendering instead of refusing
+        raise ConfigError(
+            f"make({env_id!r}, render_mode={mode!r}): expected one of "
+            f"{RobosuiteEnv.metadata['render_modes']} or None."
+        )
     return gym.make(env_id, **kwargs)

@@ -12,7 +12,7 @@ from _suite_testing import (
     smoke_preference_env,
 )
 
-from pbrl_gym.errors import UnknownEnvError
+from pbrl_gym.errors import ConfigError, UnknownEnvError
 from pbrl_gym.suites import make
 
 pytest.importorskip("shimmy")
@@ -80,6 +80,29 @@ def test_rgb_array_rendering_headless():
 def test_unknown_task_suggests_close_ids():
     with pytest.raises(UnknownEnvError, match=r"cheetah-run-v0"):
         make("dm_control/cheetah-runn-v0")
+
+
+def test_render_modes_are_checked_and_multi_camera_renders():
+    with pytest.raises(ConfigError, match=r"render_mode='rgbarray'\): expected one of \["):
+        make("dm_control/cartpole-swingup-v0", render_mode="rgbarray")
+    env = make("dm_control/cartpole-swingup-v0", render_mode="multi_camera", width=32, height=32)
+    env.reset(seed=0)
+    frames = env.render()
+    assert frames.ndim == 3 and frames.shape[0] == 32  # every camera side by side
+    env.close()
+
+
+def test_a_composer_task_has_its_episode_length_as_the_time_limit():
+    env = make("dm_control/reach_site_features-v0")
+    assert env.spec.max_episode_steps == 250  # 10 s at a 0.04 s control step
+    env.reset(seed=0)
+    steps, truncated = 0, False
+    while not truncated:
+        _, _, terminated, truncated, _ = env.step(env.action_space.sample())
+        steps += 1
+        assert not terminated
+    assert steps == 250
+    env.close()
 
 
 def test_preference_env_smoke():

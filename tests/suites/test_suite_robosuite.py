@@ -106,3 +106,12 @@ def test_success_flag_follows_the_task(env):
     raw.sim.forward()
     _, _, terminated, truncated, info = env.step(np.zeros(7, dtype=np.float32))
     assert info["success"] == 1.0 and not terminated and not truncated
+
+
+def test_make_refuses_human_rendering_and_two_arm_tasks():
+    with pytest.raises(
+        ConfigError, match=r"render_mode='human'\): expected one of \['rgb_array'\]"
+    ):
+        make("robosuite/Lift-Panda", render_mode="human")
+    with pytest.raises(UnknownEnvError, match=r"task 'TwoArmLift' is not one of"):
+        make("robosuite/TwoArmLift-Panda")

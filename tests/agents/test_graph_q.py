@@ -335,7 +335,7 @@ def _pi_hat(q, mask):
 
 @pytest.mark.parametrize("bump_reward", [-1.0, -0.5])
 def test_a_time_out_state_is_valued_pessimistically_not_at_zero(bump_reward):
-    # the audit's example: a wall bump (self loop) and a step into a state where the episode
+    # a wall bump (self loop) and a step into a state where the episode
     # was truncated, so no action was ever recorded there
     g = TransitionGraph((), np.int64, 2, GraphQConfig(gamma=0.95))
     for _ in range(5):

@@ -307,16 +307,20 @@ def _image(env, site):
     return env.reset(options={"site": site})[0]
 
 
-def test_image_observation_tells_apart_the_states_the_audit_found_aliased():
-    env = CraftEnv("SimpleTwoStory", observation="image")
-    pairs = []
-    # a carried slope pointing -y or +x, the car at (2, 2)
+def _carried_and_under_slopes():
+    """The car at (2, 2) carrying a slope pointing -y or +x, then standing on a folded slope
+    pointing -y or +x on the blueprint cell (2, 2, 0)."""
+    sites = []
     for d in (3, 0):
         site = _site(TWO, car=(2, 2, 0))
         site.load, site.load_dir = FOLDED, d
-        pairs.append(site)
-    # a folded slope under the car on the blueprint cell (2, 2, 0): -y, +x, or none
-    pairs += [_site(TWO, slopes=[(2, 2, d)], car=(2, 2, 0)) for d in (3, 0)]
+        sites.append(site)
+    return sites + [_site(TWO, slopes=[(2, 2, d)], car=(2, 2, 0)) for d in (3, 0)]
+
+
+def test_image_observation_tells_apart_states_that_behave_differently():
+    env = CraftEnv("SimpleTwoStory", observation="image")
+    pairs = _carried_and_under_slopes()
     pairs.append(_site(TWO, car=(2, 2, 0)))
     # the car under a slope body, entered from the side (off the ramp) or on the ramp
     ramp = [_ramp_site(car=(2, 2, 0)) for _ in range(2)]
@@ -360,13 +364,8 @@ def test_image_observation_is_a_function_of_the_dynamic_state():
 def test_frames_draw_the_carried_slope_and_what_the_car_stands_under():
     env = CraftEnv("SimpleTwoStory", render_mode="rgb_array")
     frames = []
-    for d in (3, 0):
-        site = _site(TWO, car=(2, 2, 0))
-        site.load, site.load_dir = FOLDED, d
+    for site in _carried_and_under_slopes():
         env.reset(options={"site": site})
-        frames.append(env.render())
-    for d in (3, 0):
-        env.reset(options={"site": _site(TWO, slopes=[(2, 2, d)], car=(2, 2, 0))})
         frames.append(env.render())
     assert len({f.tobytes() for f in frames}) == 4
     # cell (2, 2) of level 0 is rows 24-47, columns 48-71; its rim shows the slope's bar
@@ -407,7 +406,7 @@ def test_a_custom_task_runs():
 @pytest.mark.parametrize(
     ("kwargs", "match"),
     [
-        # the audit's cases: outside the site (an IndexError at reset), more loose objects
+        # cases that once passed: outside the site (an IndexError at reset), more loose objects
         # than cells off the blueprint (a NumPy error), too few blocks (never completes)
         ({"blocks": ((5, 0, 0),)},
          r"cells \(x, y, level\) inside the size \(4, 4, 3\) .* got \(5, 0, 0\)"),

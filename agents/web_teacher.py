@@ -31,6 +31,7 @@ def web_env_kwargs(probe: gym.Env, env_kwargs: dict[str, Any]) -> dict[str, Any]
 
 def web_teacher(spec: Any, env: gym.Env, bar: Any) -> Any:
     """Label ``env``'s queries on the web page (``--teacher web``)."""
+    from agents.common.interrupt import stop_requested
     from pbrl_gym import find_preference_env
     from pbrl_gym.human import WebTeacher, WebTeacherConfig
 
@@ -54,6 +55,7 @@ def web_teacher(spec: Any, env: gym.Env, bar: Any) -> Any:
         overlap=spec.label_overlap, seed=spec.seed,
     )  # fmt: skip
     teacher = WebTeacher(spec.out, config, status=status)
+    teacher.stop_waiting = stop_requested  # Ctrl-C ends a round's wait for people
     pref.session.teacher = teacher
     teacher.attach(pref)
     return teacher

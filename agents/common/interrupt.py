@@ -19,7 +19,7 @@ import sys
 import threading
 from types import FrameType, TracebackType
 
-__all__ = ["DeferredInterrupt", "StopRequested", "stop_point"]
+__all__ = ["DeferredInterrupt", "StopRequested", "stop_point", "stop_requested"]
 
 
 class StopRequested(KeyboardInterrupt):
@@ -85,3 +85,9 @@ def stop_point() -> None:
     :class:`DeferredInterrupt` in effect has received SIGINT, else returns at once."""
     if _active and _active[-1].requested:
         raise StopRequested
+
+
+def stop_requested() -> bool:
+    """Whether a :class:`DeferredInterrupt` in effect has received SIGINT (for loops that wait,
+    such as a feedback round waiting for people, to end their wait early)."""
+    return bool(_active) and _active[-1].requested

@@ -171,6 +171,10 @@ class WebTeacher:
             self._say(f"labelling page open beyond this machine on {self.config.host}")
         self._say(f"labelling page: {self.server.url}")
         self.recorder: StepRecorder | None = None
+        self.stop_waiting: Callable[[], bool] | None = None
+        """Checked while a round waits: True ends the wait as the timeout does (the answers so
+        far are taken, the rest stay queued); ``pbrl-gym train`` sets it to "Ctrl-C was
+        pressed", so that a stop never waits out ``timeout_s``."""
         self.pair_names: list[str] | None = None
         """Per pair of the last :meth:`label` batch, ``web:<annotator>`` (``web`` when
         unanswered): the names the session stores with the labels."""
@@ -295,6 +299,12 @@ class WebTeacher:
                     self._say(
                         f"round {self._round}: {len(answers)}/{len(keys)} labels after "
                         f"{cfg.timeout_s:.0f} s; training goes on, the rest stay queued"
+                    )
+                    break
+                if self.stop_waiting is not None and self.stop_waiting():
+                    self._say(
+                        f"round {self._round}: {len(answers)}/{len(keys)} labels; stopping, "
+                        "the rest stay queued"
                     )
                     break
                 time.sleep(cfg.poll_s)

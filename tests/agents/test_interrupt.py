@@ -6,7 +6,7 @@ import signal
 import pytest
 import torch
 
-from agents.common.interrupt import DeferredInterrupt, StopRequested, stop_point
+from agents.common.interrupt import DeferredInterrupt, StopRequested, stop_point, stop_requested
 from pbrl_gym.cli import main
 from pbrl_gym.reward_model import RewardModel
 
@@ -23,8 +23,9 @@ def test_the_first_sigint_waits_for_a_stop_point_and_the_second_stops_at_once():
     before = signal.getsignal(signal.SIGINT)
     with DeferredInterrupt() as stop:
         stop_point()  # nothing asked yet
+        assert not stop_requested()
         signal.raise_signal(signal.SIGINT)
-        assert stop.requested
+        assert stop.requested and stop_requested()
         with pytest.raises(StopRequested):
             stop_point()
         with pytest.raises(KeyboardInterrupt) as hard:
@@ -32,6 +33,7 @@ def test_the_first_sigint_waits_for_a_stop_point_and_the_second_stops_at_once():
         assert not isinstance(hard.value, StopRequested)
     assert signal.getsignal(signal.SIGINT) is before
     stop_point()  # outside the context manager it never raises
+    assert not stop_requested()
 
 
 def _feedback_rows(out):

@@ -81,6 +81,19 @@ def test_timeout_goes_on_and_late_labels_are_trained_on_next_round(tmp_path):
     teacher.close()
 
 
+def test_a_stop_ends_a_rounds_wait_as_the_timeout_does(tmp_path):
+    teacher = WebTeacher(tmp_path, WebTeacherConfig(timeout_s=600, poll_s=0.05))
+    env = _env(teacher)
+    _steps(env, 20)
+    asked = time.monotonic()
+    teacher.stop_waiting = lambda: time.monotonic() - asked > 0.5
+    t0 = time.perf_counter()
+    assert env.request_feedback() is None  # nobody labelled; the pairs stay queued
+    assert time.perf_counter() - t0 < 60  # not the 600 s timeout
+    assert env.num_queries == 3 and teacher.queue.progress()["asked_total"] == 3
+    teacher.close()
+
+
 def test_async_mode_never_waits_and_queue_resumes_after_restart(tmp_path):
     teacher = WebTeacher(tmp_path, WebTeacherConfig(timeout_s=0))
     env = _env(teacher, feedback_every=10)

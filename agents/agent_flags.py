@@ -21,10 +21,11 @@ from pbrl_gym.errors import ConfigError
 if TYPE_CHECKING:
     from agents.spec import TrainSpec
 
-__all__ = ["with_discount", "with_noise", "with_star"]
+__all__ = ["flag", "with_discount", "with_noise", "with_star"]
 
 
-def _flag(name: str) -> str:
+def flag(name: str) -> str:
+    """The command-line flag of a setting: ``"n_step"`` -> ``"--n-step"``."""
     return "--" + name.replace("_", "-")
 
 
@@ -45,9 +46,9 @@ def with_star(cfg: Any, spec: TrainSpec, names: set[str]) -> Any:
                 "only; discrete agents back up a hard in-sample max (Eq. 11). Drop --beta."
             )
         return replace(cfg, eta=eta) if eta is not None else cfg
-    flag = "--eta" if eta is not None else "--beta"
+    given = "--eta" if eta is not None else "--beta"
     raise ConfigError(
-        f"{flag}: --algo {spec.algo} has no STAR policy regularisation "
+        f"{given}: --algo {spec.algo} has no STAR policy regularisation "
         f"({'that is what it ablates' if spec.algo.startswith('star-no-') else 'it is not STAR'}),"
         " so the flag would change nothing. Drop it, or use --algo star."
     )
@@ -61,7 +62,7 @@ def with_noise(cfg: Any, spec: TrainSpec) -> Any:
     if not noise:
         return cfg
     if getattr(cfg, "backbone", None) != "td3":
-        flags = ", ".join(f"{_flag(k)}={v}" for k, v in noise.items())
+        flags = ", ".join(f"{flag(k)}={v}" for k, v in noise.items())
         raise ConfigError(
             f"{flags}: exploration noise applies to TD3-backbone algorithms (star, star-no-pmr, "
             f"star-no-pr, star-no-both, td3-true); --algo {spec.algo} explores by other means "

@@ -21,6 +21,7 @@ from typing import Any
 import torch
 
 from agents import registry
+from agents.agent_flags import flag
 from agents.common.run_folder import replace_earlier_run
 from agents.spec import TrainSpec, saved_spec
 from pbrl_gym.errors import ConfigError, PbRLError
@@ -206,7 +207,7 @@ def resume_spec(resume: str, given: dict[str, Any], settings: dict[str, Any]) ->
     """
     old, saved = read_saved(resume)
     changed = [
-        f"--{n.replace('_', '-')} {v} (the run's: {getattr(old, n)})"
+        f"{flag(n)} {v} (the run's: {getattr(old, n)})"
         for n, v in given.items()
         if n not in RESUME_FLAGS and not _same_option(n, v, getattr(old, n), resume)
     ]
@@ -214,12 +215,12 @@ def resume_spec(resume: str, given: dict[str, Any], settings: dict[str, Any]) ->
     resolved = {**(saved.get("env_spec", {}).get("preference") or {}), **old.preference}
     saved_settings = {**resolved, **old.agent}
     changed += [
-        f"--{n.replace('_', '-')} {v} (the run's: {saved_settings.get(n, 'unset')})"
+        f"{flag(n)} {v} (the run's: {saved_settings.get(n, 'unset')})"
         for n, v in settings.items()
         if n not in saved_settings or not _same(v, saved_settings[n])
     ]
     if changed:
-        takes = ", ".join("--" + n.replace("_", "-") for n in RESUME_FLAGS)
+        takes = ", ".join(flag(n) for n in RESUME_FLAGS)
         raise ConfigError(
             f"--resume {resume}: a resumed run keeps the options in its config.json and takes "
             f"only {takes}; got {', '.join(changed)}. Start a new run (another --out) to change "
@@ -234,7 +235,7 @@ def resumed_spec(spec: TrainSpec | None, resume: str) -> tuple[TrainSpec, dict[s
     config.json."""
     old, saved = read_saved(resume)
     if spec is None:
-        spec = replace(old, eval_every=old.eval_every or max(old.steps // 10, 1))
+        spec = old
     if spec.steps < old.steps:
         raise ConfigError(
             f"--resume {resume!r}: --steps {spec.steps} is fewer than the run's {old.steps}; a "
@@ -242,5 +243,4 @@ def resumed_spec(spec: TrainSpec | None, resume: str) -> tuple[TrainSpec, dict[s
         )
     taken = {name: getattr(spec, name) for name in RESUME_FLAGS}
     # An extended run keeps the evaluation (and checkpoint) interval it was planned with.
-    eval_every = old.eval_every or max(old.steps // 10, 1)
-    return replace(old, out=resume, eval_every=eval_every, **taken), saved
+    return replace(old, out=resume, eval_every=old.eval_interval, **taken), saved

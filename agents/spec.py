@@ -27,7 +27,7 @@ import numpy as np
 
 from agents import registry
 from agents.agent_config import AgentConfig
-from agents.agent_flags import with_discount, with_noise, with_star
+from agents.agent_flags import flag, with_discount, with_noise, with_star
 from agents.conservative import STARConfig
 from agents.discrete_config import DQNConfig
 from agents.star import SAC_VARIANT
@@ -218,7 +218,7 @@ class TrainSpec:
         defaults = {f.name: f.default for f in fields(self) if f.name.startswith("label_")}
         changed = [n for n, d in defaults.items() if getattr(self, n) != d]
         if self.teacher != "web" and changed:
-            flags = ", ".join(f"{_flag(n)} {getattr(self, n)}" for n in changed)
+            flags = ", ".join(f"{flag(n)} {getattr(self, n)}" for n in changed)
             raise ConfigError(
                 f"{flags}: the labelling page's options apply to --teacher web; this run's "
                 f"teacher is {self.teacher!r}, so they would change nothing. Drop them, or add "
@@ -235,6 +235,11 @@ class TrainSpec:
             raise ConfigError(
                 f"TrainSpec: expected label_host a host name or address; got {self.label_host!r}."
             )
+
+    @property
+    def eval_interval(self) -> int:
+        """:attr:`eval_every`, or ``steps // 10`` (at least 1) when unset."""
+        return self.eval_every or max(self.steps // 10, 1)
 
     @property
     def out_dir(self) -> str:
@@ -255,10 +260,6 @@ class TrainSpec:
                 'arguments, e.g. \'{"observation": "one_hot"}\'.'
             )
         return kwargs
-
-
-def _flag(name: str) -> str:
-    return "--" + name.replace("_", "-")
 
 
 def algo_of(spec: TrainSpec) -> Algo:
@@ -291,7 +292,7 @@ def preference_config(spec: TrainSpec) -> PreferenceConfig | None:
                 "preferences. Drop --teacher web, or pick a learned-reward algorithm."
             )
         if given:
-            flags = ", ".join(_flag(k) for k in given)
+            flags = ", ".join(flag(k) for k in given)
             raise ConfigError(
                 f"{flags}: --algo {spec.algo} trains on the env's true reward, so preference "
                 "settings would change nothing. Drop them, or pick a preference-based algorithm."
@@ -300,7 +301,7 @@ def preference_config(spec: TrainSpec) -> PreferenceConfig | None:
     for name in algo.fixed:
         if name in given:
             raise ConfigError(
-                f"{_flag(name)}={given[name]}: --algo {spec.algo} is defined by {name}="
+                f"{flag(name)}={given[name]}: --algo {spec.algo} is defined by {name}="
                 f"{algo.preference[name]} (it is an ablation); use --algo star to set it."
             )
     if algo.own_queries and "sampler" in given:
@@ -386,7 +387,7 @@ def agent_config(cls: type, spec: TrainSpec, overrides: dict[str, Any]) -> Any:
         for name in ("pretrain_steps", "critic_warmup"):
             if spec.agent.get(name) is not None:
                 raise ConfigError(
-                    f"{_flag(name)}={spec.agent[name]}: --algo {spec.algo} trains on the true "
+                    f"{flag(name)}={spec.agent[name]}: --algo {spec.algo} trains on the true "
                     "reward from the start, with no state-entropy pre-training and no first "
                     "feedback round, so the flag would change nothing. Drop it."
                 )

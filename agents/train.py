@@ -341,7 +341,7 @@ def train(
     log = _RunLogger(out, rerun, bar)
     log.pref = getattr(agent, "pref_env", None)
     log.pairs_logged = 0 if log.pref is None else log.pref.num_feedback
-    every = spec.eval_every or max(spec.steps // 10, 1)
+    every = spec.eval_interval
     try:
         with DeferredInterrupt():
             _train_steps(agent, spec, out, log, eval_env, every, bar)

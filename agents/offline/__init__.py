@@ -23,6 +23,7 @@ from agents.offline.labels import (
     save_jsonl,
     scripted_pairs,
 )
+from agents.offline.loop import resume_offline
 from agents.offline.reward import fit_reward, relabel
 from agents.offline.train import ALGOS, train_offline
 
@@ -41,6 +42,7 @@ __all__ = [
     "load_minari",
     "load_pt_labels",
     "relabel",
+    "resume_offline",
     "save_jsonl",
     "scripted_pairs",
     "train_offline",

@@ -313,6 +313,46 @@ class OfflineAgent:
             "nets": nets,
         }
 
+    def training_state(self) -> dict[str, Any]:
+        """What training from here on needs beyond :meth:`state_dict`: the target networks,
+        the optimisers' moments and the batch and noise generators' states."""
+        nets = {"q_target": self.iql.q_target.state_dict()}
+        opts = {"actor": self.actor_opt, "q": self.q_opt, "v": self.v_opt}
+        if self.kind == "td3bc":
+            nets["actor_target"] = self.actor_target.state_dict()
+        if self.xi is not None:
+            nets["xi_q_target"] = self.xi.q_target.state_dict()
+            opts |= {"xi_q": self.xi_q_opt, "xi_v": self.xi_v_opt}
+        return {
+            "nets": nets,
+            "optimizers": {k: o.state_dict() for k, o in opts.items()},
+            "rng": self.rng.bit_generator.state,
+            "generator": self.generator.get_state(),
+        }
+
+    def load_state(self, state: dict[str, Any], training: dict[str, Any]) -> None:
+        """Restore :meth:`state_dict` ``state`` and :meth:`training_state` ``training`` into this
+        agent (built on the same dataset, kind and config), so that training goes on exactly
+        where they were taken."""
+        nets = state["nets"] | training["nets"]
+        self.actor.load_state_dict(nets["actor"])
+        self.iql.q.load_state_dict(nets["q"])
+        self.iql.v.load_state_dict(nets["v"])
+        self.iql.q_target.load_state_dict(nets["q_target"])
+        opts = {"actor": self.actor_opt, "q": self.q_opt, "v": self.v_opt}
+        if self.kind == "td3bc":
+            self.actor_target.load_state_dict(nets["actor_target"])
+        if self.xi is not None:
+            self.xi.q.load_state_dict(nets["xi_q"])
+            self.xi.v.load_state_dict(nets["xi_v"])
+            self.xi.q_target.load_state_dict(nets["xi_q_target"])
+            opts |= {"xi_q": self.xi_q_opt, "xi_v": self.xi_v_opt}
+        for name, opt in opts.items():
+            opt.load_state_dict(training["optimizers"][name])
+        self.rng.bit_generator.state = training["rng"]
+        self.generator.set_state(training["generator"])
+        self.num_updates = int(state["num_updates"])
+
     def save(self, path: str | os.PathLike[str]) -> None:
         """``torch.save`` of :meth:`state_dict`."""
         torch.save(self.state_dict(), os.fspath(path))

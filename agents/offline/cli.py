@@ -20,6 +20,8 @@ import dataclasses
 import json
 import sys
 import typing
+from pathlib import Path
+from typing import Any
 
 from agents.conservative import STARConfig
 from agents.offline.agent import OfflineConfig
@@ -53,9 +55,24 @@ def add_train_arguments(parser: argparse.ArgumentParser) -> None:
 
     parser.add_argument(
         "--dataset",
-        required=True,
+        default=None,
         metavar="MINARI_ID_OR_PATH",
-        help="local Minari dataset id (under MINARI_DATASETS_PATH) or folder",
+        help="local Minari dataset id (under MINARI_DATASETS_PATH) or folder (required, except "
+        "with --resume, where it names where the run's dataset is now)",
+    )
+    parser.add_argument(
+        "--resume",
+        default=None,
+        metavar="DIR",
+        help="continue the stopped run in DIR from its checkpoint, with the settings it started "
+        "with (only --dataset, --device and --progress may be given with it)",
+    )
+    parser.add_argument(
+        "--checkpoint-every",
+        type=int,
+        default=10_000,
+        help="agent steps between checkpoints that --resume continues from; 0: only when "
+        "stopped with Ctrl-C (%(default)s)",
     )
     parser.add_argument(
         "--algo",
@@ -148,42 +165,99 @@ def reward_config(args: argparse.Namespace) -> PreferenceConfig | None:
     return PreferenceConfig(**given)
 
 
+_RESUME_FLAGS = ("resume", "dataset", "device", "progress")
+"""The ``train-offline`` flags that may go with ``--resume``."""
+
+
+def _given_with_resume(args: argparse.Namespace) -> list[str]:
+    """The flags other than :data:`_RESUME_FLAGS` given a value other than their default."""
+    parser = argparse.ArgumentParser()
+    add_train_arguments(parser)
+    defaults = vars(parser.parse_args([]))
+    return ["--" + k.replace("_", "-") for k, v in vars(args).items()
+            if k in defaults and k not in _RESUME_FLAGS and v != defaults[k]]  # fmt: skip
+
+
 def run_train(args: argparse.Namespace) -> int:
     """Run ``train-offline`` with parsed ``args``; prints the final evaluation."""
-    values = {f.name: getattr(args, f.name) for f, _ in _config_fields(OfflineConfig)}
-    star = dataclasses.replace(STARConfig(), **{n: getattr(args, n) for n in _STAR_FIELDS})
-    cfg = OfflineConfig(star=star, **values)
-    rcfg = reward_config(args)
-    out = args.out or f"runs/offline-{args.algo}-{args.dataset.replace('/', '_')}-s{args.seed}"
+    if args.resume is not None:
+        given = _given_with_resume(args)
+        if given:
+            raise ConfigError(
+                f"train-offline --resume {args.resume} continues the run with the settings it "
+                f"started with; expected no {', '.join(given)} (only --dataset, --device, "
+                "--progress)"
+            )
+        out, saved = args.resume, _saved_config(args.resume)
+        algo, labels, feedback = saved.get("algo"), saved.get("labels"), saved.get("feedback")
+        steps, name = saved.get("steps"), saved.get("dataset", "")
+
+        def run(bar: Any) -> dict[str, float]:
+            from agents.offline.loop import resume_offline
+
+            return resume_offline(out, dataset=args.dataset, device=args.device, progress=bar)
+    else:
+        if args.dataset is None:
+            raise ConfigError(
+                "train-offline: expected --dataset MINARI_ID_OR_PATH (or --resume DIR)"
+            )
+        values = {f.name: getattr(args, f.name) for f, _ in _config_fields(OfflineConfig)}
+        star = dataclasses.replace(STARConfig(), **{n: getattr(args, n) for n in _STAR_FIELDS})
+        cfg = OfflineConfig(star=star, **values)
+        rcfg = reward_config(args)
+        out = args.out or (
+            f"runs/offline-{args.algo}-{args.dataset.replace('/', '_')}-s{args.seed}"
+        )
+        algo, labels, feedback = args.algo, args.labels, args.feedback
+        steps, name = args.steps, args.dataset
+
+        def run(bar: Any) -> dict[str, float]:
+            return _train(args, out, cfg, rcfg, bar)
+
     bar = None
     if args.progress:
         from tqdm import tqdm
 
-        bar = tqdm(total=args.steps, desc=f"{args.algo} {args.dataset}", unit="step",
-                   mininterval=0.5, file=sys.stderr)  # fmt: skip
+        bar = tqdm(total=steps, desc=f"{algo} {name}", unit="step", mininterval=0.5,
+                   file=sys.stderr)  # fmt: skip
     try:
-        summary = _train(args, out, cfg, rcfg, bar)
+        summary = run(bar)
     except KeyboardInterrupt:
-        print(
-            f"stopped; an offline run saves its checkpoint only at its end, so {out} holds "
-            "no agent. Run the command again with --overwrite to start over.",
-            file=sys.stderr,
-        )
+        print(f"\nstopped. {_how_to_go_on(out)}", file=sys.stderr)
         return 130
     finally:
         if bar is not None:
             bar.close()
     used, held = summary.get("reward/pairs"), summary.get("reward/pairs_held")
-    if used is not None and held is not None and used < held and args.labels != "scripted":
+    if used is not None and held is not None and used < held and labels != "scripted":
         print(f"trained on the first {used:.0f} of the {held:.0f} labelled pairs of "
-              f"{args.labels} (--feedback {args.feedback})")  # fmt: skip
+              f"{labels} (--feedback {feedback})")  # fmt: skip
     print("final evaluation (true reward):\n  " + "\n  ".join(
         f"{k} = {v:.4g}" for k, v in summary.items()))  # fmt: skip
     print(
         f"outputs in {out}/: config.json, metrics.jsonl, checkpoint.pt, eval.json"
-        + (", prefs.sqlite, labels.jsonl" if args.algo in ("star", "mr") else "")
+        + (", prefs.sqlite, labels.jsonl" if algo in ("star", "mr") else "")
     )
     return 0
+
+
+def _saved_config(out: str) -> dict[str, Any]:
+    """The run's ``config.json`` (empty when there is none: ``resume_offline`` says why)."""
+    path = Path(out) / "config.json"
+    return json.loads(path.read_text(encoding="utf-8")) if path.exists() else {}
+
+
+def _how_to_go_on(out: str) -> str:
+    """What a stopped run's folder allows: resuming from its checkpoint, or starting again."""
+    path = Path(out) / "checkpoint.pt"
+    if path.exists() and (Path(out) / "config.json").exists():
+        import torch
+
+        step = torch.load(path, map_location="cpu", weights_only=False).get("num_updates")
+        return (f"{out} holds a checkpoint at step {step}; `pbrl-gym train-offline --resume "
+                f"{out}` continues the run from there.")  # fmt: skip
+    return (f"{out} holds no checkpoint yet; run the command again with --overwrite to start "
+            "over.")  # fmt: skip
 
 
 def _train(args: argparse.Namespace, out: str, cfg: OfflineConfig, rcfg: PreferenceConfig | None,

@@ -39,7 +39,6 @@ import numpy as np
 import torch
 
 from agents.common.run_folder import replace_earlier_run
-from agents.evaluation import evaluate
 from agents.offline.agent import OfflineAgent, OfflineConfig
 from agents.offline.data import OfflineDataset, load_dataset
 from agents.offline.labels import (
@@ -50,7 +49,9 @@ from agents.offline.labels import (
     scripted_pairs,
     store_pairs,
 )
+from agents.offline.loop import AgentPhase, dataset_fingerprint, run_agent
 from agents.offline.reward import fit_reward, relabel
+from pbrl_gym._files import replaced
 from pbrl_gym.config import PreferenceConfig
 from pbrl_gym.errors import ConfigError
 from pbrl_gym.teachers import ScriptedTeacher, Teacher
@@ -148,6 +149,7 @@ def train_offline(
     agent_config: OfflineConfig | None = None,
     eval_episodes: int = 10,
     log_every: int = 1000,
+    checkpoint_every: int = 10_000,
     overwrite: bool = False,
     device: str | torch.device = "cpu",
     progress: Any = None,
@@ -164,7 +166,9 @@ def train_offline(
         steps: Gradient steps of the agent.
         seed: Seed of labels, networks and batches; evaluation episodes use ``10_000 + i``.
         out: Folder for ``config.json``, ``metrics.jsonl``, ``prefs.sqlite``, ``labels.jsonl``,
-            ``checkpoint.pt`` and ``eval.json`` (none written when None).
+            ``checkpoint.pt`` and ``eval.json`` (none written when None). A run stopped with
+            Ctrl-C saves a checkpoint there first; :func:`~agents.offline.loop.resume_offline`
+            continues it.
         segment_length: Steps per segment (the paper's human clips: 100).
         teacher: Labeller of ``"scripted"`` pairs (default: the rational B-Pref teacher).
         reward_config: Reward ensemble settings (``ensemble_size``, ``reward_hidden_sizes``,
@@ -172,6 +176,9 @@ def train_offline(
         agent_config: Agent hyper-parameters.
         eval_episodes: Evaluation episodes at the end.
         log_every: Steps between metric rows.
+        checkpoint_every: Steps between checkpoints that
+            :func:`~agents.offline.loop.resume_offline` continues from (0: only when stopped
+            with Ctrl-C, and before the final evaluation); with ``out`` only.
         overwrite: Replace an earlier run's files in ``out`` (otherwise a used folder is
             refused, so that two runs' labels and metrics never mix); refused when ``labels``
             is a file in ``out``.
@@ -184,11 +191,19 @@ def train_offline(
         reference scores, reward-model accuracy on the labels and wall times.
 
     Raises:
-        ConfigError: Unknown ``algo``, a dataset without an env to evaluate in, or an ``out``
-            that is a file or holds an earlier run (without ``overwrite``).
+        ConfigError: Unknown ``algo``, a count below its least value, a dataset without an env
+            to evaluate in, or an ``out`` that is a file or holds an earlier run (without
+            ``overwrite``).
+        agents.common.interrupt.StopRequested: Ctrl-C during the agent's steps (a
+            ``KeyboardInterrupt``), after the checkpoint was saved.
     """
     if algo not in ALGOS:
         raise ConfigError(f"train_offline algo={algo!r}: expected one of {sorted(ALGOS)}.")
+    for name, value, least in (("steps", steps, 1), ("log_every", log_every, 1),
+                               ("checkpoint_every", checkpoint_every, 0),
+                               ("eval_episodes", eval_episodes, 0)):  # fmt: skip
+        if not isinstance(value, int) or isinstance(value, bool) or value < least:
+            raise ConfigError(f"train_offline {name}={value!r}: expected an int >= {least}.")
     t0 = time.perf_counter()
     ds = load_dataset(dataset)
     if ds.make_env is None and eval_episodes > 0:
@@ -229,39 +244,30 @@ def train_offline(
             summary["reward/episode_return_corr"] = float(np.corrcoef(true_ret, learned_ret)[0, 1])
     scale = reward_scale(ds, rewards) if ALGOS[algo] != "bc" else 1.0
     agent = OfflineAgent(ds, ALGOS[algo], cfg, rewards * scale, seed=seed, device=device)
-    log = open(outdir / "metrics.jsonl", "w") if outdir is not None else None
-    t3 = time.perf_counter()
-    for step in range(1, steps + 1):
-        info = agent.update()
-        if log is not None and (step % log_every == 0 or step == steps):
-            log.write(json.dumps({"step": step, **info}) + "\n")
-        if progress is not None:
-            progress.update(1)
-    if log is not None:
-        log.close()
-    summary["time/agent_s"] = time.perf_counter() - t3
-    if eval_episodes > 0:
-        assert ds.make_env is not None
-        env = ds.make_env()
-        res = evaluate(agent, env, episodes=eval_episodes, seed=10_000)
-        env.close()
-        summary |= {k: v for k, v in res.summary().items() if k.startswith("eval/")}
-        norm = ds.normalized_score(np.asarray(res.returns_true))
-        if norm is not None:
-            summary["eval/normalized_score"] = float(norm.mean())
-            summary["eval/normalized_score_std"] = float(norm.std())
-    summary["time/total_s"] = time.perf_counter() - t0
+    fingerprint = dataset_fingerprint(ds) if outdir is not None else ""
     if outdir is not None:
-        agent.save(outdir / "checkpoint.pt")
         config = {
-            "dataset": ds.dataset_id, "algo": algo, "labels": str(labels)
+            "dataset": ds.dataset_id, "dataset_source": _source(dataset),
+            "num_transitions": ds.num_transitions, "algo": algo, "labels": str(labels)
             if not isinstance(labels, LabelledPairs) else "pairs", "feedback": feedback,
             "pairs": None if pairs is None else len(pairs),
             "steps": steps, "seed": seed,
             "segment_length": segment_length if pairs is None else pairs.segment_length,
             "reward_config": asdict(rcfg),  # as the reward model was trained (mr: margin 0)
             "agent_config": cfg.to_dict(), "reward_scale": scale,
+            "eval_episodes": eval_episodes, "log_every": log_every,
+            "checkpoint_every": checkpoint_every,
         }  # fmt: skip
-        (outdir / "config.json").write_text(json.dumps(config, indent=2, default=str))
-        (outdir / "eval.json").write_text(json.dumps(summary, indent=2))
-    return summary
+        with replaced(outdir / "config.json") as tmp, open(tmp, "w", encoding="utf-8") as f:
+            json.dump(config, f, indent=2, default=str)
+    phase = AgentPhase(ds, agent, steps, outdir, summary, log_every, checkpoint_every,
+                       eval_episodes, fingerprint)  # fmt: skip
+    return run_agent(phase, progress, t0)
+
+
+def _source(dataset: Any) -> str | None:
+    """What :func:`~agents.offline.loop.resume_offline` reloads the dataset from: a dataset
+    folder's absolute path or a Minari id (None for data in memory)."""
+    if not isinstance(dataset, (str, os.PathLike)):
+        return None
+    return os.path.abspath(dataset) if os.path.exists(dataset) else os.fspath(dataset)

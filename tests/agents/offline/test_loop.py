@@ -84,9 +84,8 @@ def test_a_resumed_run_picks_up_a_periodic_checkpoint_after_a_hard_stop(
     rows = (tmp_path / "cut" / "metrics.jsonl").read_text().splitlines()
     assert [json.loads(r)["step"] for r in rows] == [5, 10, 15, 20, 25, 30]
     assert rows == (tmp_path / "whole" / "metrics.jsonl").read_text().splitlines()
-    assert json.loads((tmp_path / "cut" / "eval.json").read_text())["eval/return_true"] == (
-        whole["eval/return_true"]
-    )
+    evaluated = json.loads((tmp_path / "cut" / "eval.json").read_text())
+    assert evaluated["eval/return_true"] == whole["eval/return_true"]
 
 
 def test_resume_refuses_what_it_cannot_continue(pendulum_id, tmp_path, monkeypatch):

@@ -43,7 +43,15 @@ from pbrl_gym.sweep.progress import Progress
 from pbrl_gym.sweep.recorded import check_recorded, finished_trials, load_recorded
 from pbrl_gym.sweep.spec import SweepSpec
 
-__all__ = ["SweepResult", "cluster_auth_mode", "free_cores", "run_sweep", "run_trial"]
+__all__ = [
+    "STOP_WAIT_S", "SweepResult", "cluster_auth_mode", "free_cores", "run_sweep", "run_trial",
+]  # fmt: skip
+
+STOP_WAIT_S = 1800.0
+"""Seconds a stopped sweep waits for its trials to save their checkpoints before it kills them
+(a trial stops at its next step boundary, after a feedback round in progress: a semi-supervised
+reward update on a loaded machine can take several minutes). A killed trial resumes from its
+last periodic checkpoint."""
 
 #: Environment variables passed on to the trials' processes when set in the sweep's.
 PASSED_ENV = ("PYTHONPATH", "MUJOCO_GL", "PYOPENGL_PLATFORM", "OMP_NUM_THREADS")
@@ -90,7 +98,7 @@ def run_trial(argv: list[str], out: str, env_vars: dict[str, str]) -> dict[str, 
         except KeyboardInterrupt:
             proc.send_signal(signal.SIGINT)
             try:
-                rc = proc.wait(timeout=300)
+                rc = proc.wait(timeout=STOP_WAIT_S)
             except subprocess.TimeoutExpired:
                 proc.kill()
                 rc = proc.wait()
@@ -298,12 +306,15 @@ def run_sweep(
                     echo(f"trial {t.trial_id} failed ({why}); see {result.failed[t.trial_id]}")
         show()
     except KeyboardInterrupt:
-        echo(f"stopping {len(running)} running trials (each saves a checkpoint) ...")
+        echo(
+            f"stopping {len(running)} running trials (each saves a checkpoint at its next step "
+            f"boundary; waiting up to {STOP_WAIT_S / 60:.0f} min) ..."
+        )
         signalled = _interrupt_local(list(running.values()))
         for ref, t in running.items():
             if t.trial_id not in signalled:  # on another machine of a cluster; one signal only
                 ray.cancel(ref)
-        ray.wait(list(running), num_returns=len(running), timeout=300)
+        ray.wait(list(running), num_returns=len(running), timeout=STOP_WAIT_S)
         raise
     finally:
         ray.shutdown()

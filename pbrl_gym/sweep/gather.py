@@ -22,7 +22,7 @@ from typing import Any
 
 from pbrl_gym.errors import ConfigError
 from pbrl_gym.sweep.plan import last_exit
-from pbrl_gym.sweep.recorded import COLUMNS, load_recorded
+from pbrl_gym.sweep.recorded import COLUMNS, FLAGS, flags_json, load_recorded
 
 __all__ = ["Survey", "gather", "gather_surveyed", "suite_of", "survey"]
 
@@ -102,7 +102,8 @@ def _trial_rows(sweep_dir: str, root: str, finished: bool) -> list[dict[str, Any
     rel = os.path.relpath(root, sweep_dir).split(os.sep)
     task, method = rel[0], rel[1]
     base = {"task": task, "env": planned["env"], "suite": suite_of(planned["env"]),
-            "method": method, "algo": planned["algo"], "seed": planned["seed"]}  # fmt: skip
+            "method": method, "algo": planned["algo"], "seed": planned["seed"],
+            FLAGS: flags_json(planned["flags"])}  # fmt: skip
     events = []
     if os.path.exists(os.path.join(root, "metrics.jsonl")):
         events = [e for e in _read_jsonl(os.path.join(root, "metrics.jsonl"))
@@ -139,8 +140,9 @@ def gather(sweep_dir: str, recorded: str | os.PathLike[str] | None = None) -> An
     """Every evaluation of every trial under ``sweep_dir`` as a tidy ``pandas.DataFrame``.
 
     Columns: ``task, env, suite, method, algo, seed, step, final, score, return_true,
-    success_rate``; ``final`` marks the evaluation in ``eval.json`` of a run that did not exit
-    with an error. Only the trials of the sweep's plan are read (see :func:`survey`).
+    success_rate, flags`` (the trial's train flags as sorted JSON); ``final`` marks the
+    evaluation in ``eval.json`` of a run that did not exit with an error. Only the trials of
+    the sweep's plan are read (see :func:`survey`).
 
     Args:
         sweep_dir: The sweep's ``--out`` folder.
@@ -171,7 +173,7 @@ def gather_surveyed(
                 f"trial.json, eval.json or metrics.jsonl ({type(exc).__name__}: {exc}); fix or "
                 "remove it (pbrl-gym sweep runs it again)."
             ) from None
-    table = pd.DataFrame(rows, columns=list(COLUMNS))
+    table = pd.DataFrame(rows, columns=[*COLUMNS, FLAGS])
     if recorded is not None:
         kept = load_recorded(recorded)
         here = set(zip(table["task"], table["method"], table["seed"], strict=True))

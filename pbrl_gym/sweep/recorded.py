@@ -8,7 +8,9 @@ marked). Commit that file, and on another machine
     pbrl-gym report DIR --recorded results.csv              # and are reported beside DIR's
 
 A trial counts as recorded when the file holds its final evaluation (``final`` true) for the
-same task, method and seed, with the env and algorithm the sweep file plans for it.
+same task, method and seed, with the env, algorithm and train flags the sweep file plans for it
+(the ``flags`` column, the trial's flags as sorted JSON; a file written before that column
+existed is checked on env and algorithm only).
 
 Example:
     >>> import pandas as pd
@@ -16,22 +18,31 @@ Example:
     ...                       "method": "sac-true", "algo": "sac-true", "seed": 0, "step": 100,
     ...                       "final": True, "score": -150.0, "return_true": -150.0,
     ...                       "success_rate": None}])
-    >>> sorted(finished_trials(rows))
-    [('t', 'sac-true', 0)]
+    >>> finished_trials(rows)
+    {('t', 'sac-true', 0): ('Pendulum-v1', 'sac-true', None)}
 """
 
 from __future__ import annotations
 
+import json
 import os
 from typing import Any
 
 from pbrl_gym.errors import ConfigError
 
-__all__ = ["COLUMNS", "load_recorded", "finished_trials", "check_recorded"]
+__all__ = ["COLUMNS", "FLAGS", "flags_json", "load_recorded", "finished_trials", "check_recorded"]
 
 COLUMNS = ("task", "env", "suite", "method", "algo", "seed", "step", "final", "score",
            "return_true", "success_rate")  # fmt: skip
 """The columns of :func:`pbrl_gym.sweep.report.gather`'s table, which a recorded file holds."""
+
+FLAGS = "flags"
+"""The column of a trial's train flags (:func:`flags_json`); optional in a recorded file."""
+
+
+def flags_json(flags: dict[str, Any]) -> str:
+    """A trial's train flags as the text of the :data:`FLAGS` column (sorted JSON)."""
+    return json.dumps(flags, sort_keys=True)
 
 
 def load_recorded(path: str | os.PathLike[str]) -> Any:
@@ -54,33 +65,47 @@ def load_recorded(path: str | os.PathLike[str]) -> Any:
         )
     table["final"] = table["final"].astype(str).str.lower().isin(("true", "1"))
     table["seed"] = table["seed"].astype(int)
-    return table[list(COLUMNS)]
+    if FLAGS not in table.columns:
+        table[FLAGS] = None
+    table[FLAGS] = table[FLAGS].astype(object).where(table[FLAGS].notna(), None)
+    return table[[*COLUMNS, FLAGS]]
 
 
-def finished_trials(table: Any) -> dict[tuple[str, str, int], tuple[str, str]]:
-    """``(task, method, seed) -> (env, algo)`` of every trial with a final row in ``table``."""
+def finished_trials(table: Any) -> dict[tuple[str, str, int], tuple[str, str, str | None]]:
+    """``(task, method, seed) -> (env, algo, flags)`` of every trial with a final row in
+    ``table`` (``flags`` None where the table has no :data:`FLAGS` column)."""
     final = table[table["final"].astype(bool)]
-    return {(str(r.task), str(r.method), int(r.seed)): (str(r.env), str(r.algo))
-            for r in final.itertuples()}  # fmt: skip
+    flags = final[FLAGS] if FLAGS in final.columns else [None] * len(final)
+    return {(str(r.task), str(r.method), int(r.seed)): (str(r.env), str(r.algo),
+            None if f is None or f != f else str(f))
+            for r, f in zip(final.itertuples(), flags, strict=True)}  # fmt: skip
 
 
-def check_recorded(trials: list[Any], recorded: dict[tuple[str, str, int], tuple[str, str]]
-                   ) -> set[str]:  # fmt: skip
+def check_recorded(
+    trials: list[Any], recorded: dict[tuple[str, str, int], tuple[str, str, str | None]]
+) -> set[str]:
     """Trial ids of ``trials`` that ``recorded`` holds as finished.
 
     Raises:
-        ConfigError: A recorded trial whose env or algorithm differs from the plan's.
+        ConfigError: A recorded trial whose env, algorithm or flags differ from the plan's.
     """
     ids = set()
     for t in trials:
         key = (t.task, t.method, t.seed)
         if key not in recorded:
             continue
-        if recorded[key] != (t.env, t.algo):
+        env, algo, flags = recorded[key]
+        if (env, algo) != (t.env, t.algo):
             raise ConfigError(
-                f"--recorded: trial {t.trial_id} is recorded with env and algo {recorded[key]}; "
+                f"--recorded: trial {t.trial_id} is recorded with env and algo {(env, algo)}; "
                 f"the sweep file plans {(t.env, t.algo)}. Record the same sweep, or drop the "
                 "file."
+            )
+        planned = flags_json(dict(t.flags))
+        if flags is not None and flags != planned:
+            raise ConfigError(
+                f"--recorded: trial {t.trial_id} is recorded with the train flags {flags}; the "
+                f"sweep file plans {planned}. Record the same sweep, or drop the file."
             )
         ids.add(t.trial_id)
     return ids

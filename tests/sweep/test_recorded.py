@@ -2,6 +2,7 @@ from __future__ import annotations
 
 import tomllib
 
+import pandas as pd
 import pytest
 from test_report import CHEETAH, write_trial
 
@@ -27,15 +28,18 @@ env = "dm_control/cheetah-run-v0"
 def _record(tmp_path):
     """A report's results.csv of a sweep folder with seed 0 finished and seed 1 stopped."""
     old = tmp_path / "old"
-    write_trial(old, "cheetah", CHEETAH, "sac-true", 0, [0.2, 1.0])
-    write_trial(old, "cheetah", CHEETAH, "sac-true", 1, [0.3], finished=False)
+    write_trial(old, "cheetah", CHEETAH, "sac-true", 0, [0.2, 1.0], flags={"steps": 200})
+    write_trial(old, "cheetah", CHEETAH, "sac-true", 1, [0.3], finished=False,
+                flags={"steps": 200})  # fmt: skip
     report(str(old), baseline=None, plots=False, reps=20)
     return old / "report" / "results.csv"
 
 
 def test_finished_trials_are_those_with_a_final_row(tmp_path):
     table = load_recorded(_record(tmp_path))
-    assert finished_trials(table) == {("cheetah", "sac-true", 0): (CHEETAH, "sac-true")}
+    assert finished_trials(table) == {
+        ("cheetah", "sac-true", 0): (CHEETAH, "sac-true", '{"steps": 200}')
+    }
 
 
 def test_a_sweep_skips_recorded_trials_and_refuses_changed_ones(tmp_path):
@@ -49,6 +53,18 @@ def test_a_sweep_skips_recorded_trials_and_refuses_changed_ones(tmp_path):
     )
     with pytest.raises(ConfigError, match="recorded with env and algo"):
         check_recorded(other, recorded)
+    longer = plan_trials(
+        parse_sweep(tomllib.loads(SWEEP.replace("steps = 200", "steps = 400"))), tmp_path / "y"
+    )
+    with pytest.raises(ConfigError, match=r'recorded with the train flags \{"steps": 200\}; '
+                       r'the sweep file plans \{"steps": 400\}'):  # fmt: skip
+        check_recorded(longer, recorded)
+    # a file written before the flags column is checked on env and algorithm only
+    legacy = tmp_path / "legacy.csv"
+    pd.read_csv(csv).drop(columns=["flags"]).to_csv(legacy, index=False)
+    assert check_recorded(longer, finished_trials(load_recorded(legacy))) == {
+        "cheetah/sac-true/seed-0"
+    }
     # with every trial recorded the sweep has nothing to run (and starts no Ray)
     one = parse_sweep(tomllib.loads(SWEEP.replace("seeds = [0, 1]", "seeds = [0]")))
     lines = []

@@ -12,13 +12,13 @@ from pbrl_gym.sweep.report import gather, normalise, report, suite_of
 CHEETAH, BUTTON = "dm_control/cheetah-run-v0", "metaworld/button-press-v3"
 
 
-def write_trial(root, task, env, method, seed, scores, finished=True, success=False):
+def write_trial(root, task, env, method, seed, scores, finished=True, success=False, flags=None):
     """A trial folder as pbrl-gym sweep leaves it: trial.json, metrics.jsonl (eval rows at
     steps 100, 200, ...), eval.json when finished."""
     folder = root / task / method / f"seed-{seed}"
     folder.mkdir(parents=True)
     (folder / "trial.json").write_text(json.dumps(
-        {"env": env, "algo": method, "seed": seed, "flags": {}}))  # fmt: skip
+        {"env": env, "algo": method, "seed": seed, "flags": flags or {}}))  # fmt: skip
     rows = []
     for i, s in enumerate(scores):
         row = {"event": "eval", "step": 100 * (i + 1), "eval/return_true": 10.0 * s}

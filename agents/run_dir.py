@@ -147,7 +147,7 @@ def load_checkpoint(path: str, env: Any, device: str, algo: str, env_id: str) ->
 #: config.json. The ``label_*`` three say where and how long this process serves the labelling
 #: page, as ``device`` says where it computes.
 RESUME_FLAGS = ("steps", "progress", "device", "threads", "label_host", "label_port",
-                "label_timeout")  # fmt: skip
+                "label_timeout", "label_overlap")  # fmt: skip
 
 
 def read_saved(resume: str) -> tuple[TrainSpec, dict[str, Any]]:

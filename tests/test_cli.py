@@ -475,8 +475,8 @@ def finished_run(tmp_path_factory):
         (
             ["--algo", "pebble", "--seed", "7", "--margin", "0.3"],
             r"takes only --steps, --progress, --device, --threads, --label-host, --label-port, "
-            r"--label-timeout; got --algo pebble \(the run's: sac-true\), --seed 7 \(the run's: "
-            r"0\), --margin 0.3 \(the run's: unset\)",
+            r"--label-timeout, --label-overlap; got --algo pebble \(the run's: sac-true\), "
+            r"--seed 7 \(the run's: 0\), --margin 0.3 \(the run's: unset\)",
         ),
         (["--env", "HalfCheetah-v5"], r"got --env HalfCheetah-v5 \(the run's: Pendulum-v1\)"),
         (["--seed", "0", "--eval-episodes", "5"], r"got --eval-episodes 5 \(the run's: 1\)\."),

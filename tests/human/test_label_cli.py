@@ -48,6 +48,13 @@ def test_web_teacher_on_an_env_without_restorable_states_records_frames(tmp_path
     assert queue.progress()["asked_total"] == 10
     queue.close()
     assert len(list((out / CLIPS_DIR).glob("*.mp4"))) == 20
+    # resuming it, the page may move and the rounds still to come may overlap differently
+    from agents.run_dir import resume_spec
+
+    given = {"label_host": "0.0.0.0", "label_port": 8123, "label_timeout": 5.0,
+             "label_overlap": 0.25}  # fmt: skip
+    spec = resume_spec(str(out), given, {})
+    assert [getattr(spec, n) for n in given] == list(given.values())
 
 
 def test_overwrite_never_removes_answers_and_removes_an_unanswered_queue(tmp_path, capsys):

@@ -2,13 +2,12 @@
 
     python examples/torchrl_env.py --steps 2000
 
-TorchRL (``pip install 'pbrl-gym[torchrl]'``, torchrl 0.14.1 beside torch 2.13.0) sees a
-plain Gymnasium env: ``rollout`` returns TensorDicts whose ``("next", "reward")`` is the learned
-reward. The env's true reward is read from ``info`` into ``("next", "true_reward")``. A tiny
-linear policy (a ``TensorDictModule``) drives Pendulum-v1. Meanwhile the wrapper's scripted
-teacher labels 10 pairs every ``--feedback-every`` steps and the reward ensemble retrains.
-The script prints the labels used and the correlation of learned and true reward over the
-last rollout.
+TorchRL (the ``torchrl`` extra, ``pip install -e '.[torchrl]'``, torchrl 0.14.1 beside torch 2.13.0)
+sees a plain Gymnasium env: ``rollout`` returns TensorDicts whose ``("next", "reward")`` is the
+learned reward. The env's true reward is read from ``info`` into ``("next", "true_reward")``. A tiny
+linear policy (a ``TensorDictModule``) drives Pendulum-v1. Meanwhile the wrapper's scripted teacher
+labels 10 pairs every ``--feedback-every`` steps and the reward ensemble retrains. The script prints
+the labels used and the correlation of learned and true reward over the last rollout.
 """
 
 from __future__ import annotations

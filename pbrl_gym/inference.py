@@ -12,8 +12,8 @@ normalisation folded into the first layer, and evaluates it in two ways:
   matrix product, every later layer one batched ``matmul``.
 
 Both give the torch model's outputs (:class:`~pbrl_gym.ensemble.EnsembleMLP`) up to float32
-rounding. numba is optional (``pip install 'pbrl-gym[fast]'``); :data:`HAVE_NUMBA` says whether
-the compiled kernel is in use.
+rounding. numba is optional (the ``fast`` extra, ``pip install -e '.[fast]'``);
+:data:`HAVE_NUMBA` says whether the compiled kernel is in use.
 """
 
 from __future__ import annotations

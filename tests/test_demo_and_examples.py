@@ -87,7 +87,7 @@ def test_cleanrl_style_loop_learns_cartpole_from_preferences():
 
 
 def test_torchrl_example_runs_with_a_tiny_budget(capsys):
-    pytest.importorskip("torchrl", reason="the torchrl extra: pip install 'pbrl-gym[torchrl]'")
+    pytest.importorskip("torchrl", reason="the torchrl extra: pip install -e '.[torchrl]'")
     mod = runpy.run_path("examples/torchrl_env.py")
     corr = mod["main"](["--steps", "400", "--feedback-every", "100", "--labels", "20"])
     out = capsys.readouterr().out

@@ -1,6 +1,6 @@
 """Stable-Baselines3 glue: keep an off-policy replay buffer's rewards in sync with the model.
 
-Requires ``pip install 'pbrl-gym[sb3]'``.
+Requires the ``sb3`` extra (``pip install -e '.[sb3]'`` in the pbrl-gym checkout).
 
 The relabel scores what SB3's replay buffer holds: the observations and actions of the
 *outermost* env. They equal what the reward model saw in ``PreferenceEnv.step`` only when no
@@ -41,7 +41,8 @@ try:
     from stable_baselines3.common.monitor import Monitor
 except ImportError as exc:  # pragma: no cover - exercised only without the extra
     raise SuiteNotInstalledError(
-        "pbrl_gym.integrations.sb3 needs Stable-Baselines3: pip install 'pbrl-gym[sb3]'"
+        "pbrl_gym.integrations.sb3 needs Stable-Baselines3: pip install -e '.[sb3]' in the "
+        "pbrl-gym checkout"
     ) from exc
 
 __all__ = [

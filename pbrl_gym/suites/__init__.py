@@ -4,10 +4,10 @@
 Suite                  id                                             extra
 =====================  =============================================  ====================
 Gymnasium              any registered id, e.g. ``HalfCheetah-v5``     (core)
-DeepMind Control       ``dm_control/<domain>-<task>-v0``              ``pbrl-gym[dmc]``
-Meta-World v3          ``metaworld/<task>-v3``                        ``pbrl-gym[metaworld]``
-robosuite              ``robosuite/<Task>-<Robot>``                   ``pbrl-gym[robosuite]``
-gymnasium-robotics     ``PointMaze_UMaze-v3``, ``AntMaze_UMaze-v5``,  ``pbrl-gym[robotics]``
+DeepMind Control       ``dm_control/<domain>-<task>-v0``              ``dmc``
+Meta-World v3          ``metaworld/<task>-v3``                        ``metaworld``
+robosuite              ``robosuite/<Task>-<Robot>``                   ``robosuite``
+gymnasium-robotics     ``PointMaze_UMaze-v3``, ``AntMaze_UMaze-v5``,  ``robotics``
                        ``FetchReach-v4``, ...
 =====================  =============================================  ====================
 

@@ -152,7 +152,7 @@ def suite_not_installed(
     """
     return SuiteNotInstalledError(
         f"make({env_id!r}) needs the {suite} suite, which could not be imported ({error}). "
-        f"Install it with: pip install 'pbrl-gym[{extra}]'"
+        f"Install its extra in the pbrl-gym checkout: pip install -e '.[{extra}]'"
     )
 
 

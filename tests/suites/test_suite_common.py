@@ -161,7 +161,7 @@ def test_unknown_ids_list_the_known_prefixes():
 )
 def test_missing_suite_names_the_extra(monkeypatch, env_id, module, extra):
     monkeypatch.setitem(sys.modules, module, None)  # makes `import module` fail
-    with pytest.raises(SuiteNotInstalledError, match=rf"pip install 'pbrl-gym\[{extra}\]'"):
+    with pytest.raises(SuiteNotInstalledError, match=rf"pip install -e '\.\[{extra}\]'"):
         make(env_id)
     with pytest.raises(ImportError, match=rf"make\({env_id!r}\)"):
         make(env_id)

@@ -11,6 +11,7 @@ from __future__ import annotations
 import atexit
 import os
 import sys
+import threading
 import weakref
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any
@@ -93,7 +94,7 @@ def simplify_rendering(model: Any) -> None:
 
 
 _RENDERING_ENVS: weakref.WeakSet[gym.Env] = weakref.WeakSet()
-_EXIT_HOOK = {"after_gl": False}
+_EXIT_HOOK = {"atexit": False}
 
 
 def _close_rendering_envs() -> None:
@@ -109,8 +110,8 @@ def close_at_exit(env: gym.Env) -> gym.Env:
 
     An env that renders holds an EGL context; if it is still open when the interpreter shuts
     down, MuJoCo's destructors run after EGL is gone and print ``EGLError`` tracebacks. Closing
-    such envs from an :mod:`atexit` hook (which runs first) keeps the exit quiet. Only a weak
-    reference is kept, so the env can be garbage-collected as usual.
+    such envs when shutdown begins keeps the exit quiet. Only a weak reference is kept, so the
+    env can be garbage-collected as usual.
 
     Example:
         >>> import gymnasium as gym
@@ -121,16 +122,39 @@ def close_at_exit(env: gym.Env) -> gym.Env:
 
 
 def after_render() -> None:
-    """Call after a frame is rendered: keeps :func:`close_at_exit`'s hook ahead of EGL's.
+    """Call after a frame is rendered: keeps :func:`close_at_exit`'s hook ahead of EGL's where
+    it is an :mod:`atexit` hook (see :func:`_register_exit_hook`).
 
     MuJoCo registers ``eglTerminate`` with :mod:`atexit` when it creates its first context;
-    :mod:`atexit` runs hooks last-in first-out, so the hook closing the envs is registered again
-    once, after that first frame.
+    :mod:`atexit` runs hooks last-in first-out, so the hook is registered again after a frame.
     """
-    if not _EXIT_HOOK["after_gl"]:
-        _EXIT_HOOK["after_gl"] = True
+    if _EXIT_HOOK["atexit"]:
         atexit.unregister(_close_rendering_envs)
         atexit.register(_close_rendering_envs)
+
+
+def _register_exit_hook() -> None:
+    """Close the rendering envs when the interpreter starts to shut down.
+
+    MuJoCo (at its first EGL context) and dm_control (when it is imported) register
+    ``eglTerminate`` with :mod:`atexit` at moments no caller controls, and :mod:`atexit` runs
+    hooks last-in first-out, so an :mod:`atexit` hook of ours can run after EGL is gone. The
+    interpreter runs the hooks of ``threading._register_atexit`` (the one
+    ``concurrent.futures`` uses) before any :mod:`atexit` hook, so the envs are closed there; an
+    :mod:`atexit` hook kept last by :func:`after_render` is the fallback.
+    """
+    register = getattr(threading, "_register_atexit", None)
+    if register is not None:
+        try:
+            register(_close_rendering_envs)
+            return
+        except RuntimeError:  # shutdown has begun
+            pass
+    _EXIT_HOOK["atexit"] = True
+    atexit.register(_close_rendering_envs)
+
+
+_register_exit_hook()
 
 
 atexit.register(_close_rendering_envs)

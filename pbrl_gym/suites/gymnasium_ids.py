@@ -12,6 +12,8 @@ from typing import Any
 
 import gymnasium as gym
 
+from pbrl_gym.suites._common import close_at_exit
+
 __all__ = ["is_registered", "make"]
 
 
@@ -33,11 +35,13 @@ def make(env_id: str, **kwargs: Any) -> gym.Env:
         **kwargs: Forwarded to :func:`gymnasium.make` (``render_mode``, ``width``, ...).
 
     Returns:
-        The env :func:`gymnasium.make` returns.
+        The env :func:`gymnasium.make` returns (one that renders is closed at interpreter exit
+        if still open, :func:`~pbrl_gym.suites._common.close_at_exit`).
 
     Example:
         >>> env = make("CartPole-v1")
         >>> env.observation_space.shape
         (4,)
     """
-    return gym.make(env_id, **kwargs)
+    env = gym.make(env_id, **kwargs)
+    return env if kwargs.get("render_mode") is None else close_at_exit(env)

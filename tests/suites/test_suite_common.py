@@ -167,16 +167,24 @@ def test_missing_suite_names_the_extra(monkeypatch, env_id, module, extra):
         make(env_id)
 
 
-def test_rendering_envs_left_open_exit_quietly():
+@pytest.mark.parametrize(
+    "code",
+    [
+        "env = make('PointMaze_UMaze-v3', render_mode='rgb_array')\nenv.reset(seed=0)\n"
+        "assert env.render().shape == (128, 128, 3)\n",
+        # dm_control registers its eglTerminate at import, after the first env rendered
+        "env = make('metaworld/button-press-v3', render_mode='rgb_array')\nenv.reset(seed=0)\n"
+        "env.render()\nother = make('dm_control/cheetah-run-v0')\n",
+        # a plain Gymnasium id, made by pbrl_gym's make and returned as is
+        "env = make('HalfCheetah-v5', render_mode='rgb_array')\nenv.reset(seed=0)\nenv.render()\n",
+    ],
+    ids=["robotics", "metaworld-then-dm_control", "gymnasium"],
+)
+def test_rendering_envs_left_open_exit_quietly(code):
     # MuJoCo's EGL destructors print tracebacks if a context outlives EGL at exit.
     import subprocess
 
-    code = (
-        "from pbrl_gym.suites import make\n"
-        "env = make('PointMaze_UMaze-v3', render_mode='rgb_array')\n"
-        "env.reset(seed=0)\n"
-        "assert env.render().shape == (128, 128, 3)\n"
-    )
+    code = "from pbrl_gym.suites import make\n" + code
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert result.returncode == 0, result.stderr
     assert "EGLError" not in result.stderr and "Exception ignored" not in result.stderr

@@ -85,8 +85,9 @@ def add_train_arguments(parser: argparse.ArgumentParser) -> None:
         "--labels",
         default="scripted",
         metavar="scripted|FILE",
-        help="'scripted' (B-Pref rational teacher on the dataset rewards), a "
-        ".jsonl export or a Preference Transformer label folder (%(default)s)",
+        help="'scripted' (B-Pref rational teacher on the dataset rewards), the labels.jsonl "
+        "of an offline run (docs/offline.md gives its format) or a Preference Transformer label "
+        "folder (%(default)s)",
     )
     parser.add_argument(
         "--feedback",

@@ -64,7 +64,8 @@ KINDS = ("star", "iql", "td3bc", "bc")
 
 @dataclass(frozen=True)
 class OfflineConfig:
-    """Hyper-parameters of the offline agents (IQL's and TD3+BC's published defaults)."""
+    """Hyper-parameters of the offline agents (IQL's and TD3+BC's published defaults; the
+    actor's learning rate is constant, without IQL's cosine decay)."""
 
     hidden_sizes: tuple[int, ...] = (256, 256)
     """Hidden widths of every actor, critic and value network."""
@@ -186,7 +187,7 @@ class OfflineAgent:
     def _build(self, obs_dim: int, act_dim: int, seed: int) -> None:
         cfg, dev = self.cfg, self.device
         self.rng = np.random.default_rng(seed)
-        self.generator = torch.Generator(dev).manual_seed(seed)
+        self.generator = torch.Generator().manual_seed(seed)  # on the CPU: resumable anywhere
         with seeded_init(seed):
             if self.kind == "td3bc":
                 self.actor = DeterministicActor(obs_dim, act_dim, cfg.hidden_sizes).to(dev)

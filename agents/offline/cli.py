@@ -112,8 +112,9 @@ def add_train_arguments(parser: argparse.ArgumentParser) -> None:
                              "refused)")  # fmt: skip
     parser.add_argument(
         "--device",
-        default="cpu",
-        help="torch device of the agent's networks, e.g. cuda (%(default)s)",
+        default=None,
+        help="torch device of the agent's networks, e.g. cuda (default: cpu; with --resume, the "
+        "run's own)",
     )
     parser.add_argument(
         "--progress",
@@ -254,9 +255,10 @@ def _how_to_go_on(out: str) -> str:
     if path.exists() and (Path(out) / "config.json").exists():
         import torch
 
-        step = torch.load(path, map_location="cpu", weights_only=False).get("num_updates")
-        return (f"{out} holds a checkpoint at step {step}; `pbrl-gym train-offline --resume "
-                f"{out}` continues the run from there.")  # fmt: skip
+        state = torch.load(path, map_location="cpu", weights_only=False)
+        if "resume" in state:
+            return (f"{out} holds a checkpoint at step {state.get('num_updates')}; `pbrl-gym "
+                    f"train-offline --resume {out}` continues the run from there.")  # fmt: skip
     return (f"{out} holds no checkpoint yet; run the command again with --overwrite to start "
             "over.")  # fmt: skip
 
@@ -269,7 +271,8 @@ def _train(args: argparse.Namespace, out: str, cfg: OfflineConfig, rcfg: Prefere
         args.dataset, algo=args.algo, labels=args.labels, feedback=args.feedback,
         steps=args.steps, seed=args.seed, out=out, segment_length=args.segment_length,
         agent_config=cfg, reward_config=rcfg, eval_episodes=args.eval_episodes,
-        overwrite=args.overwrite, device=args.device, progress=bar,
+        overwrite=args.overwrite, device=args.device or "cpu", progress=bar,
+        checkpoint_every=args.checkpoint_every,
     )  # fmt: skip
 
 

@@ -39,11 +39,12 @@ CHECKPOINT = "checkpoint.pt"
 
 
 def dataset_fingerprint(dataset: OfflineDataset) -> str:
-    """SHA-256 of the dataset's episode layout, observations, actions and rewards: a resumed
-    run must learn from the same transitions as the run it continues."""
+    """SHA-256 of the dataset's episode layout and transition arrays: a resumed run must learn
+    from the same transitions as the run it continues."""
     h = hashlib.sha256()
-    for a in (dataset.episode_lengths, dataset.observations, dataset.actions, dataset.rewards,
-              dataset.terminations):  # fmt: skip
+    for a in (dataset.episode_lengths, dataset.observations, dataset.next_observations,
+              dataset.actions, dataset.rewards, dataset.terminations,
+              dataset.truncations):  # fmt: skip
         h.update(memoryview(np.ascontiguousarray(a)).cast("B"))
     return h.hexdigest()
 
@@ -118,6 +119,7 @@ def run_agent(phase: AgentPhase, progress: Any = None, t0: float | None = None) 
     def save() -> None:
         if out is not None and log is not None:
             log.flush()
+            os.fsync(log.fileno())  # the checkpoint below records how far the file got
             total = phase.spent["total_s"] + time.perf_counter() - t0
             _save_progress(phase, log.tell(), agent_s(), total)
 
@@ -138,6 +140,7 @@ def run_agent(phase: AgentPhase, progress: Any = None, t0: float | None = None) 
                         save()
                 stop_point()
                 save()  # a stop during the final evaluation loses no training
+                stop_point()  # a stop asked during that save
             except StopRequested:
                 save()
                 raise
@@ -157,10 +160,10 @@ def run_agent(phase: AgentPhase, progress: Any = None, t0: float | None = None) 
             summary["eval/normalized_score"] = float(norm.mean())
             summary["eval/normalized_score_std"] = float(norm.std())
     summary["time/total_s"] = phase.spent["total_s"] + time.perf_counter() - t0
-    if out is not None:
-        save_atomic(agent.state_dict(), out / CHECKPOINT)
+    if out is not None:  # eval.json first: until it exists the checkpoint still resumes
         with replaced(out / "eval.json") as tmp, open(tmp, "w", encoding="utf-8") as f:
             json.dump(summary, f, indent=2)
+        save_atomic(agent.state_dict(), out / CHECKPOINT)
     return summary
 
 
@@ -171,7 +174,7 @@ def _refuse(out: Path, why: str) -> ConfigError:
 def resume_offline(
     out: str | os.PathLike[str],
     dataset: str | os.PathLike[str] | OfflineDataset | None = None,
-    device: str | torch.device = "cpu",
+    device: str | torch.device | None = None,
     progress: Any = None,
 ) -> dict[str, float]:
     """Continue the offline run in ``out`` from its checkpoint, with the settings it started
@@ -182,7 +185,8 @@ def resume_offline(
         dataset: The dataset (default: the id or path the run was started on, as recorded in
             ``config.json``; a run on :func:`~agents.offline.data.from_arrays` data needs it
             given again). It must hold the same transitions.
-        device: Torch device of the agent's networks.
+        device: Torch device of the agent's networks (default: the run's, from ``config.json``;
+            a run moves between devices freely).
         progress: Optional object with ``update(n)``, advanced per agent step.
 
     Returns:
@@ -210,6 +214,11 @@ def resume_offline(
                       f"{config['checkpoint_every']} steps); start it again with "
                       "overwrite=True (--overwrite).")  # fmt: skip
     resume = state["resume"]
+    metrics = folder / "metrics.jsonl"
+    if (metrics.stat().st_size if metrics.exists() else 0) < resume["metrics_bytes"]:
+        raise _refuse(folder, f"metrics.jsonl is shorter than the {resume['metrics_bytes']} bytes "
+                      "its checkpoint records (a file cut or replaced since); restore it, or "
+                      "start the run again with overwrite=True (--overwrite).")  # fmt: skip
     source = dataset if dataset is not None else config.get("dataset_source")
     if source is None:
         raise _refuse(folder, f"the run was trained on in-memory data ({config['dataset']!r}); "
@@ -221,6 +230,7 @@ def resume_offline(
                       f"{config['num_transitions']} transitions); expected the same "
                       "data.")  # fmt: skip
     cfg = OfflineConfig.from_dict(config["agent_config"])
+    device = config.get("device", "cpu") if device is None else device
     agent = OfflineAgent(ds, state["kind"], cfg, resume["rewards"], seed=config["seed"],
                          device=device)  # fmt: skip
     agent.load_state(state, resume["training"])

@@ -153,7 +153,7 @@ def td3bc_critic_loss(
     """TD3's clipped double-Q loss with target policy smoothing (Eq. (4) of the STAR paper)."""
     with torch.no_grad():
         a_next = actor_target(batch["next_obs"])
-        noise = torch.randn(a_next.shape, generator=generator, device=a_next.device)
+        noise = torch.randn(a_next.shape, generator=generator).to(a_next.device)
         a_next = (a_next + (policy_noise * noise).clamp(-noise_clip, noise_clip)).clamp(-1, 1)
         y = td_target(
             batch["reward"], q_target.min(batch["next_obs"], a_next), batch["terminated"], gamma

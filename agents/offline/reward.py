@@ -55,13 +55,16 @@ def relabel(dataset: OfflineDataset, model: RewardModel, chunk_size: int = 32768
     """Learned rewards ``r_hat(s_t, a_t)`` of every transition, ``(N,)`` float32.
 
     Runs in chunks of ``chunk_size`` transitions, so the extra memory is a few chunk-sized
-    activations whatever the dataset's size. Box observations take the online replay buffer's
-    path (:meth:`RewardModel.relabel`, multi-threaded NumPy in its own chunks).
+    activations whatever the dataset's size. The dataset holds encoded features, which the
+    model takes as they are (:meth:`RewardModel.predict_features`, as it was trained on them):
+    encoding them again would, e.g., scale uint8 pixels by 1/255 twice. A float Box, whose
+    encoding is a reshape, takes the online replay buffer's faster path
+    (:meth:`RewardModel.relabel`, multi-threaded NumPy in its own chunks).
     """
-    if isinstance(dataset.observation_space, gym.spaces.Box):
-        obs = dataset.observations.reshape(-1, *dataset.observation_space.shape)
-        act = dataset.actions.reshape(-1, *dataset.action_space.shape)
-        return model.relabel(obs, act)
+    space = dataset.observation_space
+    if isinstance(space, gym.spaces.Box) and np.issubdtype(space.dtype, np.floating):
+        obs = dataset.observations.reshape(-1, *space.shape)
+        return model.relabel(obs, dataset.actions.reshape(-1, *dataset.action_space.shape))
     act = dataset.encoder.encode_act(dataset.actions.reshape(-1, *dataset.action_space.shape))
     out = np.empty(dataset.num_transitions, np.float32)
     for start in range(0, dataset.num_transitions, chunk_size):

@@ -9,7 +9,8 @@ Algorithms (the columns of Table 2 of the STAR paper):
 
 Rewards are scaled by ``mean episode length / (max - min episode return)`` under the reward
 trained on, applied alike to true and learned rewards: IQL's locomotion recipe
-``1000 / (max - min)`` for its 1000-step episodes, kept per step for shorter ones.
+``1000 / (max - min)`` where every episode runs 1000 steps, kept per step for shorter ones (so
+less than IQL's on data whose episodes end early; docs/offline.md says by how much).
 
 Example:
     >>> import numpy as np
@@ -256,7 +257,7 @@ def train_offline(
             "reward_config": asdict(rcfg),  # as the reward model was trained (mr: margin 0)
             "agent_config": cfg.to_dict(), "reward_scale": scale,
             "eval_episodes": eval_episodes, "log_every": log_every,
-            "checkpoint_every": checkpoint_every,
+            "checkpoint_every": checkpoint_every, "device": str(device),
         }  # fmt: skip
         with replaced(outdir / "config.json") as tmp, open(tmp, "w", encoding="utf-8") as f:
             json.dump(config, f, indent=2, default=str)

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 import torch
 
+import agents.offline.loop as offline_loop
 import agents.offline.train as offline_train
 from agents.common.interrupt import StopRequested
 from agents.offline import OfflineAgent, OfflineConfig, from_arrays, resume_offline, train_offline
@@ -151,5 +152,58 @@ def test_cli_ctrl_c_names_the_checkpoint_and_resume_continues(
     assert "eval/return_true" in capsys.readouterr().out
     rows = (tmp_path / "cli" / "metrics.jsonl").read_text().splitlines()
     assert json.loads(rows[-1])["step"] == 20
+    config = json.loads((tmp_path / "cli" / "config.json").read_text())
+    assert (config["checkpoint_every"], config["device"]) == (5, "cpu")
     assert main(["train-offline", "--steps", "3"]) == 2
     assert "expected --dataset MINARI_ID_OR_PATH (or --resume DIR)" in capsys.readouterr().err
+
+
+def test_a_stop_asked_during_the_save_before_the_evaluation_stops_there(
+    pendulum_id, tmp_path, monkeypatch
+):
+    real, signalled = offline_loop._save_progress, []
+
+    def save(phase, *args):
+        real(phase, *args)
+        if phase.agent.num_updates == phase.steps and not signalled:
+            signalled.append(1)
+            signal.raise_signal(signal.SIGINT)
+
+    with monkeypatch.context() as m:
+        m.setattr(offline_loop, "_save_progress", save)
+        with pytest.raises(StopRequested):
+            train_offline(pendulum_id, algo="iql", out=tmp_path / "cut", **RUN)
+    assert not (tmp_path / "cut" / "eval.json").exists()
+    resumed = resume_offline(tmp_path / "cut")  # evaluates, no step left
+    whole = train_offline(pendulum_id, algo="iql", out=tmp_path / "whole", **RUN)
+    assert resumed["eval/return_true"] == whole["eval/return_true"]
+
+
+def test_a_stop_after_the_evaluation_leaves_a_finished_run(pendulum_id, tmp_path, monkeypatch):
+    real = offline_loop.save_atomic
+
+    def save(state, path):
+        if "resume" not in state:  # the final checkpoint, after eval.json
+            raise KeyboardInterrupt
+        real(state, path)
+
+    with monkeypatch.context() as m:
+        m.setattr(offline_loop, "save_atomic", save)
+        with pytest.raises(KeyboardInterrupt):
+            train_offline(pendulum_id, algo="iql", out=tmp_path / "run", **RUN)
+    assert (tmp_path / "run" / "eval.json").exists()
+    assert OfflineAgent.load_policy(tmp_path / "run" / "checkpoint.pt").num_updates == 30
+    with pytest.raises(ConfigError, match=r"the run finished"):
+        resume_offline(tmp_path / "run")
+
+
+def test_resume_refuses_a_metrics_file_shorter_than_its_checkpoint_says(
+    pendulum_id, tmp_path, monkeypatch
+):
+    with monkeypatch.context() as m:
+        _sigint_at_update(m, call=12)
+        with pytest.raises(StopRequested):
+            train_offline(pendulum_id, algo="iql", out=tmp_path / "cut", **RUN)
+    (tmp_path / "cut" / "metrics.jsonl").write_text("")
+    with pytest.raises(ConfigError, match=r"metrics.jsonl is shorter than the \d+ bytes"):
+        resume_offline(tmp_path / "cut")

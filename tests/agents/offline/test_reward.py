@@ -42,3 +42,23 @@ def test_margin_bounds_the_learned_return_gap(pendulum_id):
     # PMR (Eq. (7)) bounds a labelled pair's gap by log(0.8 / 0.2) = 1.39 at its optimum (here a
     # mean of 1.01); plain Bradley-Terry lets it grow (6.90)
     assert gaps[0.2] < np.log(0.8 / 0.2) + 0.3 and gaps[0.0] > 3 * gaps[0.2]
+
+
+def test_relabel_scores_uint8_observations_as_the_model_was_trained_on_them():
+    import gymnasium as gym
+
+    from agents.offline.data import from_arrays
+
+    rng = np.random.default_rng(0)
+    n = 600
+    pixels = rng.integers(0, 256, (n, 4)).astype(np.uint8)
+    ds = from_arrays(pixels, rng.uniform(-1, 1, (n, 1)), pixels[:, 0] / 255.0,
+                     np.zeros(n, bool), np.arange(n) % 100 == 99, env="Pendulum-v1",
+                     observation_space=gym.spaces.Box(0, 255, (4,), np.uint8))  # fmt: skip
+    assert ds.observations.max() <= 1.0  # stored as features, already scaled by 1/255
+    pairs = scripted_pairs(ds, 40, ScriptedTeacher(), segment_length=20, seed=0)
+    model, _ = fit_reward(ds, pairs, CFG, seed=0)
+    act = ds.encoder.encode_act(ds.actions)
+    np.testing.assert_allclose(
+        relabel(ds, model), model.predict_features(ds.observations, act), atol=1e-5
+    )

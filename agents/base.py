@@ -241,8 +241,11 @@ class OffPolicyAgent(LoopState):
 
     def relabel(self) -> None:
         """Overwrite every stored reward with the current reward model's prediction."""
-        model = self.pref_env.reward_model
-        self.replay.relabel(lambda o, a: model.relabel(o, self.to_env_action(a)), chunk=65536)
+        model, shape = self.pref_env.reward_model, self.pref_env.observation_space.shape
+        self.replay.relabel(  # the buffer holds flat rows; the model takes the env's shape
+            lambda o, a: model.relabel(o.reshape(len(o), *shape), self.to_env_action(a)),
+            chunk=65536,
+        )
         if self.cfg.normalize_reward and self.replay.size > 1:
             self.rescale_reward()
 

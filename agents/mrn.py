@@ -151,7 +151,8 @@ class MRN(PEBBLE):
     def _features(self, obs: torch.Tensor, act: torch.Tensor) -> torch.Tensor:
         """Reward-model step features ``(B, D)`` of agent-space ``obs`` and ``act`` batches."""
         enc = self.pref_env.session.encoder
-        o = enc.encode_obs(obs.cpu().numpy())
+        shape = self.pref_env.observation_space.shape  # the buffer holds flat rows
+        o = enc.encode_obs(obs.cpu().numpy().reshape(len(obs), *shape))
         a = enc.encode_act(self.to_env_action(act.cpu().numpy()))
         return torch.from_numpy(np.concatenate([o, a, np.zeros((len(o), 1), np.float32)], 1))
 

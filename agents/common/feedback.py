@@ -36,6 +36,9 @@ class FeedbackSchedule:
         self.feedback_every = int(feedback_every)
         self.started = False
         """True once reward learning has started (the first round was due)."""
+        self.trained = False
+        """True once a round has trained the reward model (a first round that got no label,
+        e.g. every pair skipped or a web round nobody answered yet, leaves it False)."""
 
     def rounds_before(self, steps: int) -> int:
         """How many rounds fall due in a run of ``steps`` env steps (steps ``0 .. steps - 1``).
@@ -80,25 +83,28 @@ def run_feedback(
         log: The agent's logger.
         on_start: Called once when reward learning starts, before the first round (e.g. PEBBLE's
             critic reset).
-        after_first: Called after the first round that labelled anything; its info is logged
-            with the round (e.g. the critics' warm-up).
+        after_first: Called after the first round that trained the reward model (the first
+            round, unless it got no label); its info is logged with the round (e.g. the
+            critics' warm-up).
         request: ``request(queries, sampler)`` runs one round of ``queries`` labels (default:
             ``pref_env.request_feedback``; an agent that picks its own queries, such as QPA,
             passes its own).
-        first_sampler: Sampler of the first round (PEBBLE's: ``"uniform"``); None, and every
-            later round: the env's own.
+        first_sampler: Sampler of the rounds until one has trained the reward model (PEBBLE's:
+            ``"uniform"``: a model that has seen no label has no disagreement worth ranking
+            by); None, and every later round: the env's own.
     """
     kind = schedule.step(t)
     if kind is None:
         return
     if kind == "first":
         on_start()
-    sampler = first_sampler if kind == "first" else None
+    sampler = None if schedule.trained else first_sampler
     info = (request or pref_env.request_feedback)(queries, sampler)
     if info is None:
         return
     out = {k: float(v) for k, v in info.items() if np.isscalar(v)}
-    if kind == "first":
+    if not schedule.trained:
+        schedule.trained = True
         out.update(after_first())
     out.update(labels=float(pref_env.num_feedback), queries=float(pref_env.num_queries))
     log("feedback", t, out)

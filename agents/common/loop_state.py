@@ -91,6 +91,7 @@ class LoopState:
             "num_steps": self.num_steps,
             "num_episodes": self.num_episodes,
             "reward_learning_started": self.reward_learning_started,
+            "reward_trained": self.schedule.trained,
             "reward_scale": self.reward_scale,
             "preference": None if self.pref_env is None else self.pref_env.state_dict(),
         }
@@ -102,6 +103,8 @@ class LoopState:
         self.rng.bit_generator.state = d["rng"]
         self.num_steps, self.num_episodes = int(d["num_steps"]), int(d["num_episodes"])
         self.schedule.started = bool(d["reward_learning_started"])
+        # (a checkpoint written before this entry existed ran the warm-up at its first round)
+        self.schedule.trained = bool(d.get("reward_trained", self.schedule.started))
         self.reward_scale = float(d["reward_scale"])
         if self.pref_env is not None and d["preference"] is not None:
             self.pref_env.load_state_dict(d["preference"])

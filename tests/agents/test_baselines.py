@@ -93,6 +93,15 @@ def test_mrn_runs_its_meta_steps_on_schedule():
     assert agent.meta_updates == len(range(120, 300, 40))
 
 
+def test_mrn_meta_step_takes_multi_dimensional_box_observations():
+    base = gym.wrappers.ReshapeObservation(gym.make("Pendulum-v1"), (3, 1))
+    env = PreferenceEnv(base, segment_length=10, teacher=ScriptedTeacher(), reward_updates=5,
+                        seed=0, max_feedback=40)  # fmt: skip
+    cfg = MRN.default_config().scaled((32,), 32, **SCHEDULE)
+    agent = MRN(env, cfg, seed=0, mrn=MRNConfig(every=40)).learn(200)
+    assert agent.meta_updates > 0  # its meta steps ran on the flat rows of the buffer
+
+
 def test_mrn_needs_sac():
     cfg = MRN.default_config().scaled((32,), 32, backbone="td3", **SCHEDULE)
     with pytest.raises(ConfigError, match=r"MRN: the bi-level update steps a SAC critic; got "

@@ -170,6 +170,56 @@ def test_critic_warmup_fits_critics_on_the_first_reward_and_leaves_the_actor(cls
         AgentConfig(critic_warmup=-1)
 
 
+class _SkipsFirstCall(ScriptedTeacher):
+    """Skips every pair of its first call (a round that stores no label), then labels."""
+
+    calls = 0
+
+    def label(self, batch):
+        self.calls += 1
+        labels = super().label(batch)
+        return np.full_like(labels, np.nan) if self.calls == 1 else labels
+
+
+def test_an_empty_first_round_moves_the_warm_up_and_the_uniform_sampler_to_the_next(tmp_path):
+    env = PreferenceEnv(gym.make("Pendulum-v1"), segment_length=10, teacher=_SkipsFirstCall(),
+                        max_feedback=30, reward_updates=5, seed=0)  # fmt: skip
+    samplers, request = [], env.request_feedback
+
+    def recording(n=None, sampler=None):
+        samplers.append(sampler)
+        return request(n, sampler)
+
+    env.request_feedback = recording
+    agent = STAR(env, _cfg(STAR, critic_warmup=40), seed=0)
+    events = []
+    agent.learn(150, logger=lambda e, s, i: events.append((e, s, dict(i))))
+    assert env.num_feedback == 0 and agent.schedule.started and not agent.schedule.trained
+    agent.save(tmp_path / "ck.pt")  # a resumed run still owes the warm-up
+    updates = agent.backbone.updates
+    agent.learn(201, logger=lambda e, s, i: events.append((e, s, dict(i))))
+    fb = [(s, i) for e, s, i in events if e == "feedback"]
+    assert [s for s, _ in fb] == [200] and fb[0][1]["warmup_steps"] == 40
+    assert agent.backbone.updates == updates + 40 + 51
+    assert samplers == ["uniform", "uniform"]  # until a round has trained the model
+    again = agents.load(tmp_path / "ck.pt", env=_env())
+    assert again.schedule.started and not again.schedule.trained
+
+
+def test_multi_dimensional_box_observations_are_relabelled_in_their_shape():
+    base = gym.wrappers.ReshapeObservation(gym.make("Pendulum-v1"), (3, 1))
+    env = PreferenceEnv(base, segment_length=10, teacher=ScriptedTeacher(), max_feedback=20,
+                        reward_updates=5, seed=0)  # fmt: skip
+    agent = STAR(env, _cfg(STAR), seed=0)
+    agent.learn(150)  # the first round and its relabelling, at step 100
+    n = agent.replay.size
+    expected = env.reward_model.relabel(
+        agent.replay.obs[:n].reshape(n, 3, 1), agent.to_env_action(agent.replay.act[:n])
+    )
+    assert env.num_feedback > 0
+    np.testing.assert_allclose(agent.replay.reward[:n], expected, rtol=1e-5, atol=1e-6)
+
+
 def test_configs_round_trip_and_unknown_fields_are_refused():
     cfg = AgentConfig(backbone="sac")
     assert AgentConfig.from_dict(cfg.to_dict()) == cfg

@@ -26,7 +26,8 @@ def add_sweep_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", required=True, help="sweep folder; starting again resumes it")
     parser.add_argument(
         "--max-parallel", type=int, default=None, metavar="N",
-        help="trials at once (default: the free cores here, the cluster's CPUs with --address)",
+        help="CPUs the running trials use at once, each its `threads` flag, default 1 (default: "
+             "the free cores here, the cluster's CPUs with --address)",
     )  # fmt: skip
     parser.add_argument(
         "--address", default=None, metavar="ADDR",
@@ -40,7 +41,8 @@ def add_sweep_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--dry-run",
         action="store_true",
-        help="print the planned trials, their status and commands; run nothing",
+        help="print the planned trials, their status and commands (with --recorded, the trials "
+        "the file holds are 'recorded'); run nothing",
     )
 
 
@@ -84,7 +86,7 @@ def run_sweep_command(args: argparse.Namespace) -> int:
             raise ConfigError(f"--max-parallel {args.max_parallel}: expected at least 1.")
         spec = load_sweep(args.file)
         if args.dry_run:
-            return _dry_run(spec, args.out)
+            return _dry_run(spec, args.out, args.recorded)
         result = run_sweep(spec, args.out, max_parallel=args.max_parallel,
                            address=args.address, poll_s=args.poll, recorded=args.recorded,
                            echo=lambda s: print(s, flush=True))  # fmt: skip
@@ -94,24 +96,37 @@ def run_sweep_command(args: argparse.Namespace) -> int:
     except KeyboardInterrupt:
         print(f"stopped; run the same command again to continue {args.out}", file=sys.stderr)
         return 130
+    running = f", {len(result.running)} left running elsewhere" if result.running else ""
     print(f"finished {len(result.done)} trials, {len(result.skipped)} were done before, "
-          f"{len(result.failed)} failed; report with: pbrl-gym report {args.out}")  # fmt: skip
+          f"{len(result.failed)} failed{running}; report with: pbrl-gym report "
+          f"{args.out}")  # fmt: skip
     for trial, log in result.failed.items():
         print(f"  failed: {trial} ({log})")
     return 1 if result.failed else 0
 
 
-def _dry_run(spec: object, out: str) -> int:
-    """Print every planned trial (status: new, resumable, done, or changed: its folder holds a
-    trial planned otherwise, which a real start refuses); write nothing."""
+def _dry_run(spec: object, out: str, recorded: str | None = None) -> int:
+    """Print every planned trial (status: new, resumable, done, recorded: finished in the
+    ``--recorded`` file, running: its train process is alive on this host, or changed: its
+    folder holds a trial planned otherwise, which a real start refuses); write nothing.
+
+    Raises:
+        ConfigError: A recorded trial that differs from the plan, as a real start refuses it.
+    """
     import shlex
 
-    from pbrl_gym.sweep.plan import plan_changed, plan_trials, trial_status
+    from pbrl_gym.sweep.plan import plan_changed, plan_trials
+    from pbrl_gym.sweep.recorded import check_recorded, finished_trials, load_recorded
+    from pbrl_gym.sweep.runner import sweep_statuses
 
     trials = plan_trials(spec, out)  # type: ignore[arg-type]
-    counts = {s: 0 for s in ("new", "resumable", "done", "changed")}
+    kept = set()
+    if recorded is not None:
+        kept = check_recorded(trials, finished_trials(load_recorded(recorded)))
+    statuses = sweep_statuses(trials, kept)
+    counts = {s: 0 for s in ("new", "resumable", "running", "done", "recorded", "changed")}
     for t in trials:
-        status = "changed" if plan_changed(t) else trial_status(t)
+        status = "changed" if plan_changed(t) else statuses[t.trial_id]
         counts[status] += 1
         print(f"{t.trial_id}  {status}  pbrl-gym {shlex.join(t.argv())}")
     summary = ", ".join(f"{n} {s}" for s, n in counts.items() if n)

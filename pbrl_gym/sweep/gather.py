@@ -5,6 +5,9 @@ folder holds the sweep's plan (``sweep.json``, written by every start of ``pbrl-
 only the trials it plans are read: a folder left from an earlier version of the sweep file (a
 method dropped, an override renamed) is left out and named, so that a report never mixes it in.
 A trial whose run wrote ``eval.json`` and then exited with an error is not counted as finished.
+With a ``--recorded`` file, a trial the folder has not finished and the file holds as finished is
+read from the file (as ``pbrl-gym sweep --recorded`` counts it done); otherwise the folder's rows
+win.
 
 Example:
     >>> found = survey("a-folder-without-trials")
@@ -47,6 +50,9 @@ class Survey:
     """Trial ids of folders the plan does not hold (left out)."""
     failed: dict[str, int] = field(default_factory=dict)
     """Trial id -> exit status, for runs that wrote ``eval.json`` and then exited with an error."""
+    baseline: str | None = "sac-true"
+    """The plan's ``baseline`` (None: raw scores); ``sac-true`` where the folder has no plan or
+    its plan names none."""
 
 
 def _trial_id(sweep_dir: str, folder: str) -> str:
@@ -63,8 +69,12 @@ def survey(sweep_dir: str) -> Survey:
     if os.path.exists(plan):
         try:
             with open(plan, encoding="utf-8") as f:
-                out.planned = [str(t) for t in json.load(f)["trials"]]
-        except (OSError, ValueError, KeyError, TypeError) as exc:
+                content = json.load(f)
+            out.planned = [str(t) for t in content["trials"]]
+            out.baseline = content.get("baseline", "sac-true")
+            if out.baseline is not None and not isinstance(out.baseline, str):
+                raise TypeError(f"baseline {out.baseline!r} is not a method name")
+        except (OSError, ValueError, KeyError, TypeError, AttributeError) as exc:
             raise ConfigError(
                 f"report({sweep_dir!r}): {plan} is damaged ({type(exc).__name__}: {exc}); "
                 "start the sweep again to rewrite it, or remove it to report every trial folder."
@@ -155,6 +165,30 @@ def gather(sweep_dir: str, recorded: str | os.PathLike[str] | None = None) -> An
     return gather_surveyed(sweep_dir, survey(sweep_dir), recorded)
 
 
+def _keys(table: Any) -> list[tuple[str, str, int]]:
+    return list(zip(table["task"], table["method"], table["seed"], strict=True))
+
+
+def _with_recorded(table: Any, kept: Any, planned: list[str] | None) -> Any:
+    """The folder's rows ``table`` and the recorded rows ``kept`` of the planned trials: a trial
+    the folder finished is the folder's; one the file finished and the folder did not is the
+    file's (the folder's unfinished rows are dropped); one neither finished is the folder's
+    where it has rows."""
+    import numpy as np
+    import pandas as pd
+
+    keys, rec_keys = _keys(table), _keys(kept)
+    done_here = {k for k, f in zip(keys, table["final"], strict=True) if f}
+    done_there = {k for k, f in zip(rec_keys, kept["final"], strict=True) if f} - done_here
+    here = {k for k in keys if k not in done_there}
+    plan = None if planned is None else set(planned)
+    use = [k not in here and (plan is None or f"{k[0]}/{k[1]}/seed-{k[2]}" in plan)
+           for k in rec_keys]  # fmt: skip
+    kept = kept.loc[np.asarray(use, dtype=bool)]
+    table = table.loc[np.asarray([k in here for k in keys], dtype=bool)]
+    return pd.concat([table, kept], ignore_index=True) if len(table) else kept
+
+
 def gather_surveyed(
     sweep_dir: str, found: Survey, recorded: str | os.PathLike[str] | None = None
 ) -> Any:
@@ -175,13 +209,7 @@ def gather_surveyed(
             ) from None
     table = pd.DataFrame(rows, columns=[*COLUMNS, FLAGS])
     if recorded is not None:
-        kept = load_recorded(recorded)
-        here = set(zip(table["task"], table["method"], table["seed"], strict=True))
-        keys = list(zip(kept["task"], kept["method"], kept["seed"], strict=True))
-        planned = None if found.planned is None else set(found.planned)
-        kept = kept[[k not in here and (planned is None or f"{k[0]}/{k[1]}/seed-{k[2]}" in planned)
-                     for k in keys]]  # fmt: skip
-        table = pd.concat([table, kept], ignore_index=True) if len(table) else kept
+        table = _with_recorded(table, load_recorded(recorded), found.planned)
     if not len(table):
         raise ConfigError(
             f"report({sweep_dir!r}): expected trial folders written by pbrl-gym sweep "

@@ -10,11 +10,13 @@ marked). Commit that file, and on another machine
 A trial counts as recorded when the file holds its final evaluation (``final`` true) for the
 same task, method and seed, with the env, algorithm and train flags the sweep file plans for it
 (the ``flags`` column, the trial's flags as sorted JSON; a file written before that column
-existed is checked on env and algorithm only).
+existed is checked on env and algorithm only). A file that holds a trial twice (two final rows,
+or two rows of one evaluation step, as joining a file with a report that already held its rows
+gives) is refused, so that no trial counts as two runs.
 
 Example:
     >>> import pandas as pd
-    >>> rows = pd.DataFrame([{"task": "t", "env": "Pendulum-v1", "suite": "gymnasium",
+    >>> rows = pd.DataFrame([{"task": "t", "env": "Pendulum-v1", "suite": "other",
     ...                       "method": "sac-true", "algo": "sac-true", "seed": 0, "step": 100,
     ...                       "final": True, "score": -150.0, "return_true": -150.0,
     ...                       "success_rate": None}])
@@ -49,7 +51,9 @@ def load_recorded(path: str | os.PathLike[str]) -> Any:
     """The rows of a ``results.csv`` written by ``pbrl-gym report``, as a ``pandas.DataFrame``.
 
     Raises:
-        ConfigError: A missing file, or one without the report table's columns.
+        ConfigError: A missing file, one without the report table's columns, or one that holds
+            a trial twice: more than one final row per (task, method, seed), or more than one
+            row per (task, method, seed, step).
     """
     import pandas as pd
 
@@ -68,7 +72,26 @@ def load_recorded(path: str | os.PathLike[str]) -> Any:
     if FLAGS not in table.columns:
         table[FLAGS] = None
     table[FLAGS] = table[FLAGS].astype(object).where(table[FLAGS].notna(), None)
+    _refuse_duplicates(os.fspath(path), table)
     return table[[*COLUMNS, FLAGS]]
+
+
+def _refuse_duplicates(path: str, table: Any) -> None:
+    key = ["task", "method", "seed"]
+    finals = table[table["final"]].groupby(key).size()
+    for (task, method, seed), n in finals[finals > 1].items():
+        raise ConfigError(
+            f"--recorded {path!r}: trial {task}/{method}/seed-{seed} has {n} final rows; "
+            "expected one per trial (a file joined with another that already held this trial, "
+            "or given twice?). Keep one copy of the trial's rows."
+        )
+    steps = table.groupby([*key, "step"]).size()
+    for (task, method, seed, step), n in steps[steps > 1].items():
+        raise ConfigError(
+            f"--recorded {path!r}: trial {task}/{method}/seed-{seed} has {n} rows at step "
+            f"{step}; expected one row per evaluation (a file joined with another that already "
+            "held this trial?). Keep one copy of the trial's rows."
+        )
 
 
 def finished_trials(table: Any) -> dict[tuple[str, str, int], tuple[str, str, str | None]]:

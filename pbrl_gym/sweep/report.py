@@ -4,10 +4,14 @@ The score of an evaluation is its success rate where the env reports success (Me
 its true return otherwise, as in the STAR paper. Final scores are divided, per task, by the
 mean final score of the sweep's ``baseline`` method (``sac-true`` unless the sweep file says
 otherwise; Table 1's "baseline / SAC"). Aggregates over tasks use rliable (Agarwal et al.,
-2021): IQM and mean with stratified bootstrap 95% intervals, and the probability of
-improvement of one method over another, per suite (dm_control, Meta-World, others) and over
-all tasks. Only the tasks where every compared method has finished runs enter an aggregate,
-each with the same number of runs per task (the smallest count; the lowest seeds).
+2021): IQM and mean with stratified bootstrap 95% intervals per suite (dm_control, Meta-World,
+others) and over all tasks, and the probability of improvement of one method over another over
+all tasks. A method's IQM and mean use its own tasks that have a normalisable baseline, each
+with the same number of runs (the smallest count among its tasks; the lowest seeds), so they do
+not depend on which other methods ran. The probability of improvement of X over Y uses the
+tasks where both have finished runs, with the same number of runs per task; it is a per-task
+rank statistic (unchanged when a task's scores are scaled by a positive number), so it is
+computed on the raw scores and needs no baseline.
 
 Files written to ``DIR/report/``: ``results.csv`` (tidy: one row per evaluation of a trial;
 ``results.parquet`` too with ``parquet=True``), ``final.csv`` (one row per finished trial),
@@ -20,7 +24,6 @@ Example:
 
 from __future__ import annotations
 
-import json
 import os
 import warnings
 from collections.abc import Callable
@@ -49,16 +52,25 @@ def bootstrap(
     scores: dict[str, Any], func: Callable[..., Any], seed: int = 0, reps: int = REPS
 ) -> tuple[dict, dict]:
     """rliable's ``get_interval_estimates`` (stratified bootstrap, 95%, ``reps`` samples) with
-    a fixed seed, without the ``random_state`` deprecation warning of its arch backend."""
+    a fixed seed, without the ``random_state`` deprecation warning of its arch backend.
+
+    rliable's stratified bootstraps draw their resampling indices from NumPy's global RNG
+    (``np.random.choice``) whatever ``random_state`` says, so that RNG is seeded with ``seed``
+    for the call and its state restored after: the same scores give the same intervals."""
     from rliable import library as rly
 
-    with warnings.catch_warnings():
-        warnings.filterwarnings(
-            "ignore", message="random_state is deprecated", category=FutureWarning
-        )
-        return rly.get_interval_estimates(
-            scores, func, reps=reps, random_state=np.random.RandomState(seed)
-        )
+    state = np.random.get_state()
+    np.random.seed(seed)
+    try:
+        with warnings.catch_warnings():
+            warnings.filterwarnings(
+                "ignore", message="random_state is deprecated", category=FutureWarning
+            )
+            return rly.get_interval_estimates(
+                scores, func, reps=reps, random_state=np.random.RandomState(seed)
+            )
+    finally:
+        np.random.set_state(state)
 
 
 def normalise(final: Any, baseline: str | None) -> tuple[Any, list[str]]:
@@ -90,9 +102,12 @@ def normalise(final: Any, baseline: str | None) -> tuple[Any, list[str]]:
     return final, notes
 
 
-def _matrices(final: Any, methods: list[str]) -> tuple[dict[str, np.ndarray], list[str]]:
-    """``method -> (runs, tasks)`` normalised scores over the tasks all ``methods`` share."""
-    ok = final.dropna(subset=["normalized_score"])
+def _matrices(
+    final: Any, methods: list[str], column: str = "normalized_score"
+) -> tuple[dict[str, np.ndarray], list[str]]:
+    """``method -> (runs, tasks)`` of ``column`` over the tasks where every one of ``methods``
+    has a value, each with the smallest run count of any (method, task) (the lowest seeds)."""
+    ok = final.dropna(subset=[column])
     tasks = sorted(set.intersection(*(set(ok[ok["method"] == m]["task"]) for m in methods)))
     if not tasks:
         return {}, []
@@ -103,7 +118,7 @@ def _matrices(final: Any, methods: list[str]) -> tuple[dict[str, np.ndarray], li
         cols = []
         for task in tasks:
             rows = ok[(ok["method"] == m) & (ok["task"] == task)].sort_values("seed")
-            cols.append(rows["normalized_score"].to_numpy()[:runs])
+            cols.append(rows[column].to_numpy()[:runs])
         out[m] = np.stack(cols, axis=1)
     return out, tasks
 
@@ -112,7 +127,17 @@ def aggregate(
     final: Any, methods: list[str], seed: int = 0, reps: int = REPS
 ) -> list[dict[str, Any]]:
     """IQM and mean of the normalised final scores with stratified bootstrap 95% intervals
-    (rliable), per suite and over all tasks."""
+    (rliable), per suite and over all tasks, each method on its own matrix.
+
+    A method's matrix holds its tasks of the group with a normalised score, each cut to the
+    smallest run count among them (the lowest seeds); its interval is bootstrapped from that
+    matrix alone (seed ``seed``), so a method's row does not depend on the other methods.
+
+    Returns:
+        Rows of ``group, method, metric`` (``iqm`` or ``mean``), ``estimate, ci_low, ci_high``,
+        ``tasks, runs_per_task`` (the matrix's shape) and ``finished_tasks, finished_runs``
+        (the method's tasks and runs of the group with a finite final score).
+    """
     from rliable import metrics
 
     def both(x: np.ndarray) -> np.ndarray:
@@ -121,36 +146,67 @@ def aggregate(
     out = []
     for group in [*sorted(set(final["suite"])), "all"]:
         part = final if group == "all" else final[final["suite"] == group]
-        scored = part.dropna(subset=["normalized_score"])
-        present = [m for m in methods if m in set(scored["method"])]
-        if not present:
-            continue
-        mats, tasks = _matrices(part, present)
-        if not mats:
-            continue
-        est, ci = bootstrap(mats, both, seed, reps)
-        for m in present:
-            one = mats[m].shape[0] < 2  # a bootstrap of one run per task has no spread
+        for m in methods:
+            rows = part[part["method"] == m]
+            mats, tasks = _matrices(rows, [m])
+            if not mats:
+                continue
+            est, ci = bootstrap(mats, both, seed, reps)
+            runs = mats[m].shape[0]
+            one = runs < 2  # a bootstrap of one run per task has no spread
+            finished = rows.dropna(subset=["score"])
             for k, metric in enumerate(("iqm", "mean")):
                 out.append({
                     "group": group, "method": m, "metric": metric, "estimate": est[m][k],
                     "ci_low": np.nan if one else ci[m][0, k],
                     "ci_high": np.nan if one else ci[m][1, k],
-                    "tasks": len(tasks), "runs_per_task": mats[m].shape[0],
+                    "tasks": len(tasks), "runs_per_task": runs,
+                    "finished_tasks": finished["task"].nunique(),
+                    "finished_runs": len(finished),
                 })  # fmt: skip
     return out
+
+
+def _coverage_notes(final: Any, scores: list[dict[str, Any]]) -> list[str]:
+    """A note for each aggregate row that covers fewer tasks or runs than its method finished
+    in its group (tasks without a normalisable baseline, runs beyond the smallest count)."""
+    notes = []
+    for r in scores:
+        if r["metric"] != "iqm":
+            continue
+        used = r["tasks"] * r["runs_per_task"]
+        if r["tasks"] == r["finished_tasks"] and used == r["finished_runs"]:
+            continue
+        part = final if r["group"] == "all" else final[final["suite"] == r["group"]]
+        scored = part[part["method"] == r["method"]].dropna(subset=["normalized_score"])
+        why = []
+        if r["tasks"] < r["finished_tasks"]:
+            n = r["finished_tasks"] - r["tasks"]
+            why.append(f"{n} task{'s' if n > 1 else ''} without a normalisable baseline left "
+                       "out")  # fmt: skip
+        if used < len(scored):
+            why.append(f"every task is cut to its smallest run count, {r['runs_per_task']}, "
+                       "the lowest seeds")  # fmt: skip
+        notes.append(f"{r['group']} / {r['method']}: the aggregate covers {r['tasks']} tasks x "
+                     f"{r['runs_per_task']} runs of its {r['finished_runs']} finished runs on "
+                     f"{r['finished_tasks']} tasks ({'; '.join(why)})")  # fmt: skip
+    return notes
 
 
 def improvement(
     final: Any, pairs: list[tuple[str, str]], seed: int = 0, reps: int = REPS
 ) -> list[dict[str, Any]]:
-    """P(X > Y) of each pair ``(X, Y)`` over all shared tasks, with its stratified bootstrap 95%
-    interval (rliable's ``probability_of_improvement``)."""
+    """P(X > Y) of each pair ``(X, Y)`` over all tasks where both have finished runs, with its
+    stratified bootstrap 95% interval (rliable's ``probability_of_improvement``).
+
+    It compares the raw final scores task by task (the Mann-Whitney statistic of each task,
+    averaged): a rank statistic, unchanged when a task's scores are divided by a positive
+    baseline mean, so tasks whose baseline mean is 0 or below count too."""
     from rliable import metrics
 
     out = []
     for x, y in pairs:
-        mats, tasks = _matrices(final, [x, y])
+        mats, tasks = _matrices(final, [x, y], column="score")
         if not mats:
             continue
         pair = {f"{x},{y}": (mats[x], mats[y])}
@@ -177,7 +233,9 @@ def _fmt(x: float) -> str:
     return "-" if x is None or not np.isfinite(x) else f"{x:.3f}"
 
 
-def _markdown(per_task: Any, scores: list[dict], prob: list[dict], notes: list[str]) -> str:
+def _markdown(
+    per_task: Any, scores: list[dict], prob: list[dict], notes: list[str], baseline: str | None
+) -> str:
     methods = list(per_task.columns.get_level_values(0).unique())
     lines = ["## Final score per task (mean ± std over seeds, n = seeds)", "",
              "| task | " + " | ".join(methods) + " |",
@@ -191,8 +249,9 @@ def _markdown(per_task: Any, scores: list[dict], prob: list[dict], notes: list[s
             )
         lines.append(f"| {task} | " + " | ".join(cells) + " |")
     if scores:
-        lines += ["", "## Normalised score (method / baseline per task), rliable, 95% "
-                  "stratified bootstrap intervals", "",
+        what = ("Raw score (no baseline)" if baseline is None else
+                f"Normalised score (method / {baseline} per task)")  # fmt: skip
+        lines += ["", f"## {what}, rliable, 95% stratified bootstrap intervals", "",
                   "| group | method | tasks x runs | IQM [95% CI] | mean [95% CI] |",
                   "|---|---|---|---|---|"]  # fmt: skip
         keyed = {(r["group"], r["method"], r["metric"]): r for r in scores}
@@ -206,7 +265,7 @@ def _markdown(per_task: Any, scores: list[dict], prob: list[dict], notes: list[s
                 f"[{_fmt(b['ci_low'])}, {_fmt(b['ci_high'])}] |"
             )
     if prob:
-        lines += ["", "## Probability of improvement (all shared tasks)", "",
+        lines += ["", "## Probability of improvement (raw scores, all shared tasks)", "",
                   "| X | Y | tasks x runs | P(X > Y) [95% CI] |", "|---|---|---|---|"]  # fmt: skip
         for p in prob:
             lines.append(f"| {p['x']} | {p['y']} | {p['tasks']} x {p['runs_per_task']} | "
@@ -272,8 +331,9 @@ def report(
 
     Args:
         sweep_dir: The sweep's ``--out`` folder.
-        baseline: Normalising method; ``""`` reads it from the sweep's ``sweep.json``
-            (``sac-true`` when absent), None reports raw scores.
+        baseline: Normalising method; ``""`` reads it from the sweep's ``sweep.json`` (where
+            it says none, raw scores; ``sac-true`` without a ``sweep.json`` or a ``baseline``
+            in it), None reports raw scores.
         pairs: ``(X, Y)`` pairs for the probability of improvement; None: :func:`default_pairs`.
         parquet: Also write ``results.parquet``.
         plots: Write ``curves.png`` and ``scores.png``.
@@ -285,8 +345,9 @@ def report(
         ``{"markdown": ..., "scores": [...], "improvement": [...], "files": [...]}``.
 
     Raises:
-        ConfigError: No trials under ``sweep_dir``; ``reps`` below 1; a ``baseline`` or a
-            method of ``pairs`` that no trial ran, or a pair of a method with itself.
+        ConfigError: No trials under ``sweep_dir``; a damaged ``sweep.json``; ``reps`` below 1;
+            a ``baseline`` or a method of ``pairs`` that no trial ran, or a pair of a method
+            with itself.
     """
     import pandas as pd
 
@@ -295,13 +356,9 @@ def report(
     if isinstance(reps, bool) or not isinstance(reps, int) or reps < 1:
         raise ConfigError(f"report: reps={reps!r}; expected an int >= 1 bootstrap samples.")
     explicit = baseline
-    if baseline == "":
-        plan = os.path.join(sweep_dir, "sweep.json")
-        baseline = "sac-true"
-        if os.path.exists(plan):
-            with open(plan, encoding="utf-8") as f:
-                baseline = json.load(f).get("baseline")
     found = survey(sweep_dir)
+    if baseline == "":
+        baseline = found.baseline
     table = gather_surveyed(sweep_dir, found, recorded)
     _check_methods(table, explicit, pairs)
     out = os.path.join(sweep_dir, "report")
@@ -319,6 +376,7 @@ def report(
     pairs = default_pairs(methods, baseline) if pairs is None else pairs
     prob = improvement(final, pairs, reps=reps) if len(final) else []
     scored = {(p["x"], p["y"]) for p in prob}
+    notes += _coverage_notes(final, scores)
     notes += [f"pair {x}:{y}: no task where both have finished runs, so no probability of "
               "improvement" for x, y in pairs if (x, y) not in scored]  # fmt: skip
     if any(r["runs_per_task"] < 2 for r in [*scores, *prob]):
@@ -330,7 +388,8 @@ def report(
                                  aggfunc=["mean", "std", "count"], dropna=False)  # fmt: skip
     per_task = per_task.swaplevel(0, 1, axis=1).sort_index(axis=1)
     text = f"# Sweep report: {sweep_dir}\n\nBaseline: {baseline}\n\n"
-    text += _markdown(per_task, scores, prob, notes) if len(final) else "No finished trial.\n"
+    text += (_markdown(per_task, scores, prob, notes, baseline) if len(final)
+             else "No finished trial.\n")  # fmt: skip
     with open(os.path.join(out, "report.md"), "w", encoding="utf-8") as f:
         f.write(text)
     files += [os.path.join(out, n) for n in

@@ -1,14 +1,17 @@
 """Run a sweep's trials as Ray tasks, each a ``pbrl-gym train`` subprocess.
 
-Without ``address`` an embedded local Ray starts with one CPU per parallel trial (the free cores:
-the CPU count less the one-minute load average, at least 1, or ``max_parallel``); with
-``address`` the trials go to that Ray cluster (``ray.init(address=...)``), whose workers must see
-the sweep folder at the same path (a shared file system) and have pbrl-gym installed.
+Without ``address`` an embedded local Ray starts with the CPUs the trials may use at once (the
+free cores: the CPU count less the one-minute load average, at least 1, or ``max_parallel``);
+with ``address`` the trials go to that Ray cluster (``ray.init(address=...)``), whose workers must
+see the sweep folder at the same path (a shared file system) and have pbrl-gym installed.
 
-Every trial asks Ray for one CPU, runs ``python -m pbrl_gym.cli train ...`` with its output in
+Every trial asks Ray for as many CPUs as its ``threads`` flag (default 1), and counts them
+against that limit; it runs ``python -m pbrl_gym.cli train ...`` with its output in
 ``train.log`` (its host and process id in ``train.pid`` while it runs) and returns its exit
-status. Finished trials (``eval.json``) are skipped; a trial with a checkpoint continues with
-``pbrl-gym train --resume``. Stopping the sweep (Ctrl-C or SIGINT)
+status. Finished trials (``eval.json``) are skipped, and so are trials whose train process is
+still alive on this host (``train.pid``); a trial with a checkpoint continues with
+``pbrl-gym train --resume``. One sweep at a time runs on a folder: a start holds an exclusive
+lock on ``OUT/.sweep.lock`` and a second start is refused. Stopping the sweep (Ctrl-C or SIGINT)
 sends SIGINT to the trials running on this machine and cancels the others through Ray; each
 run saves a checkpoint, and the next start of the same command continues from it.
 
@@ -19,6 +22,8 @@ Example:
 
 from __future__ import annotations
 
+import contextlib
+import fcntl
 import json
 import os
 import signal
@@ -26,15 +31,16 @@ import socket
 import subprocess
 import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from typing import Any
 
-from pbrl_gym.errors import ClusterError
+from pbrl_gym.errors import ClusterError, ConfigError
 from pbrl_gym.sweep.plan import (
     EXIT_FILE,
+    PID_FILE,
     Trial,
-    check_planned,
+    check_plans,
     plan_trials,
     steps_done,
     trial_status,
@@ -44,7 +50,8 @@ from pbrl_gym.sweep.recorded import check_recorded, finished_trials, load_record
 from pbrl_gym.sweep.spec import SweepSpec
 
 __all__ = [
-    "STOP_WAIT_S", "SweepResult", "cluster_auth_mode", "free_cores", "run_sweep", "run_trial",
+    "LOCK_FILE", "STOP_WAIT_S", "SweepResult", "cluster_auth_mode", "free_cores", "run_sweep",
+    "run_trial", "sweep_lock", "sweep_statuses",
 ]  # fmt: skip
 
 STOP_WAIT_S = 1800.0
@@ -55,8 +62,8 @@ last periodic checkpoint."""
 
 #: Environment variables passed on to the trials' processes when set in the sweep's.
 PASSED_ENV = ("PYTHONPATH", "MUJOCO_GL", "PYOPENGL_PLATFORM", "OMP_NUM_THREADS")
-PID_FILE = "train.pid"
-"""Host and process id of a trial's running train process, in its folder."""
+LOCK_FILE = ".sweep.lock"
+"""The file in a sweep folder that a running sweep holds an exclusive lock on."""
 
 
 def free_cores() -> int:
@@ -138,15 +145,61 @@ class SweepResult:
     """Trials already finished before it."""
     failed: dict[str, str] = field(default_factory=dict)
     """Trial id -> its log file, for runs that exited with an error."""
+    running: list[str] = field(default_factory=list)
+    """Trials left alone because their train process is alive on this host (``train.pid``)."""
+
+
+@contextlib.contextmanager
+def sweep_lock(out: str) -> Iterator[None]:
+    """Hold an exclusive lock on ``OUT/.sweep.lock`` (``fcntl.flock``) while the block runs.
+
+    Raises:
+        ConfigError: Another process holds it (a sweep running on the same folder).
+    """
+    path = os.path.join(out, LOCK_FILE)
+    with open(path, "a+", encoding="utf-8") as f:
+        try:
+            fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            f.seek(0)
+            holder = f.read().strip() or "another process"
+            raise ConfigError(
+                f"sweep: {out} is in use by another pbrl-gym sweep ({holder} holds {path}); "
+                "expected one sweep at a time per folder. Wait for it to finish or stop it "
+                "(Ctrl-C), or use another --out."
+            ) from None
+        f.seek(0)
+        f.truncate()
+        f.write(f"host {socket.gethostname()} pid {os.getpid()}\n")
+        f.flush()
+        try:
+            yield
+        finally:
+            f.seek(0)
+            f.truncate()
+            fcntl.flock(f, fcntl.LOCK_UN)
+
+
+def sweep_statuses(trials: list[Trial], kept: set[str]) -> dict[str, str]:
+    """Trial id -> what a start does with it: ``done`` and ``recorded`` (in ``kept``, the
+    ``--recorded`` file's finished trials) are skipped, ``running`` (alive on this host) is
+    left alone, ``resumable`` continues, ``new`` starts."""
+    out = {}
+    for t in trials:
+        status = trial_status(t)
+        out[t.trial_id] = "recorded" if status != "done" and t.trial_id in kept else status
+    return out
 
 
 def _write_plan(spec: SweepSpec, trials: list[Trial], out: str) -> None:
+    from pbrl_gym._files import replaced
+
     plan = {
         "name": spec.name, "baseline": spec.baseline, "seeds": list(spec.seeds),
         "tasks": {t.name: t.env for t in spec.tasks},
         "trials": [t.trial_id for t in trials],
     }  # fmt: skip
-    with open(os.path.join(out, "sweep.json"), "w", encoding="utf-8") as f:
+    with replaced(os.path.join(out, "sweep.json")) as tmp, open(tmp, "w", encoding="utf-8") as f:
         json.dump(plan, f, indent=2)
 
 
@@ -211,8 +264,9 @@ def run_sweep(
     Args:
         spec: The sweep.
         out: Sweep folder (trial folders, ``sweep.json``, ``progress.json``).
-        max_parallel: Trials at once; None: :func:`free_cores` locally, the cluster's CPUs
-            with ``address``.
+        max_parallel: CPUs the running trials may use together (each takes its ``threads``
+            flag, default 1; a trial that needs more runs alone); None: :func:`free_cores`
+            locally, the cluster's CPUs with ``address``.
         address: Ray cluster address (``ray.init(address=...)``); None starts a local Ray.
         echo: Receives the progress lines.
         poll_s: Seconds between progress lines while nothing finishes.
@@ -220,8 +274,9 @@ def run_sweep(
             not run (see :mod:`pbrl_gym.sweep.recorded`).
 
     Raises:
-        ConfigError: A trial folder planned with other settings (see :func:`check_planned`),
-            or a recorded trial that differs from the plan.
+        ConfigError: A trial folder planned with other settings (see :func:`check_plans`;
+            nothing is written then), a recorded trial that differs from the plan, or another
+            sweep running on ``out`` (:func:`sweep_lock`).
         ClusterError: ``address`` given and Ray refused the connection (for example a
             different ``RAY_AUTH_MODE`` from the cluster's).
     """
@@ -233,20 +288,37 @@ def run_sweep(
             Config.initialize("")
         echo(f"connecting to {address} with Ray token authentication ({AUTH_MODE}={mode}, as "
              f"`ray start` chose with a token at hand; {AUTH_MODE}=disabled opts out)")  # fmt: skip
+    out = os.fspath(out)
+    trials = plan_trials(spec, out)
+    os.makedirs(out, exist_ok=True)
+    with sweep_lock(out):
+        return _run_locked(spec, trials, out, max_parallel, address, echo, poll_s, recorded)
+
+
+def _run_locked(
+    spec: SweepSpec,
+    trials: list[Trial],
+    out: str,
+    max_parallel: int | None,
+    address: str | None,
+    echo: Callable[[str], None],
+    poll_s: float,
+    recorded: str | os.PathLike[str] | None,
+) -> SweepResult:
     import ray
 
-    out = os.fspath(out)
-    os.makedirs(out, exist_ok=True)
-    trials = plan_trials(spec, out)
-    for t in trials:
-        check_planned(t)
-    _write_plan(spec, trials, out)
     kept = set()
     if recorded is not None:
         kept = check_recorded(trials, finished_trials(load_recorded(recorded)))
-    done = [t for t in trials if t.trial_id in kept or trial_status(t) == "done"]
-    result = SweepResult(skipped=[t.trial_id for t in done])
-    pending = [t for t in trials if t not in done]
+    check_plans(trials)
+    _write_plan(spec, trials, out)
+    status = sweep_statuses(trials, kept)
+    done = [t for t in trials if status[t.trial_id] in ("done", "recorded")]
+    result = SweepResult(
+        skipped=[t.trial_id for t in done],
+        running=[t.trial_id for t in trials if status[t.trial_id] == "running"],
+    )
+    pending = [t for t in trials if status[t.trial_id] in ("new", "resumable")]
     total = sum(t.steps for t in trials)
 
     def steps_now() -> int:  # a recorded trial counts as its planned steps
@@ -255,14 +327,17 @@ def run_sweep(
     progress = Progress(total, steps_now(), time.monotonic())
     where = f" ({len(kept)} of them recorded in {os.fspath(recorded)})" if recorded else ""
     echo(f"sweep {spec.name}: {len(trials)} trials, {len(result.skipped)} already done{where}, "
-         f"{sum(trial_status(t) == 'resumable' for t in pending)} to resume")  # fmt: skip
+         f"{sum(status[t.trial_id] == 'resumable' for t in pending)} to resume")  # fmt: skip
+    if result.running:
+        echo(f"{len(result.running)} trials are running in another process on this host "
+             f"(their {PID_FILE}) and are left alone: {', '.join(result.running)}")  # fmt: skip
     if not pending:
         return result
     env_vars = {k: os.environ[k] for k in PASSED_ENV if k in os.environ}
     if address is None:
         limit = max_parallel or free_cores()
-        ray.init(num_cpus=limit, include_dashboard=False, log_to_driver=False,
-                 configure_logging=False)  # fmt: skip
+        ray.init(num_cpus=max(limit, *(t.threads for t in pending)), include_dashboard=False,
+                 log_to_driver=False, configure_logging=False)  # fmt: skip
     else:
         try:
             ray.init(address=address, log_to_driver=False, configure_logging=False)
@@ -277,6 +352,10 @@ def run_sweep(
     task = ray.remote(num_cpus=1, max_retries=0)(run_trial)
     running: dict[Any, Trial] = {}
 
+    def fits(t: Trial) -> bool:  # CPUs of the running trials; one that needs more runs alone
+        used = sum(r.threads for r in running.values())
+        return not running or used + t.threads <= limit
+
     def show() -> None:
         steps = steps_now()
         line = progress.line(
@@ -290,10 +369,16 @@ def run_sweep(
 
     try:
         while pending or running:
-            while pending and len(running) < limit:
+            while pending and fits(pending[0]):
                 t = pending.pop(0)
-                argv = t.resume_argv() if trial_status(t) == "resumable" else t.argv()
-                running[task.remote(argv, t.out, env_vars)] = t
+                now = trial_status(t)
+                if now == "running":  # started by another process since this start began
+                    result.running.append(t.trial_id)
+                    echo(f"trial {t.trial_id} is running in another process; left alone")
+                    continue
+                argv = t.resume_argv() if now == "resumable" else t.argv()
+                ref = task.options(num_cpus=t.threads).remote(argv, t.out, env_vars)
+                running[ref] = t
             show()
             ready, _ = ray.wait(list(running), num_returns=1, timeout=poll_s)
             for ref in ready:

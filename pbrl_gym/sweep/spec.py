@@ -33,14 +33,19 @@ Flag names are the ``pbrl-gym train`` flags without the dashes, with ``_`` or ``
 (``segment_length`` or ``segment-length``): the run's options and the preference settings
 (:class:`pbrl_gym.PreferenceConfig` names, e.g. ``max_feedback``). Preference settings go only to
 trials of preference-based algorithms (a ``sac-true`` trial trains on the true reward and gets
-none of them). ``env``, ``algo``, ``seed`` and ``out`` come from the file's structure and the
-sweep's ``--out``; ``resume`` and ``progress`` are the sweep's own.
+none of them), and agent settings only to algorithms whose agent config has them (``eta`` to the
+STAR agents; see :func:`pbrl_gym.sweep.plan.agent_settings_of`). ``env``, ``algo``, ``seed``
+and ``out`` come from the file's structure and the sweep's ``--out``; ``resume`` and
+``progress`` are the sweep's own.
 
 An override applies to the algorithms its ``algos`` names, by default to every algorithm but the
-``baseline`` (which normalises the scores, so it keeps its name and settings). An algorithm that
-some override applies to runs once per such override (``star+eta0.3``), and not without one; an
-algorithm that none applies to runs once, as itself. ``seeds`` defaults to ``[0]``; ``baseline``
-defaults to ``sac-true`` where a task runs it, and to none (raw scores) where none does.
+``baseline`` (which normalises the scores, so it keeps its name and settings; an override whose
+``algos`` lists it is refused). An algorithm that some override applies to runs once per such
+override (``star+eta0.3``), and not without one; an algorithm that none applies to runs once, as
+itself. ``seeds`` defaults to ``[0]``; ``baseline``
+defaults to ``sac-true`` where a task runs it, and to none (raw scores) where none does. A YAML
+mapping that gives a key twice is refused, as TOML refuses it; task and override names may not
+start with ``.``.
 
 Example:
     >>> spec = parse_sweep({"seeds": [0, 1], "algos": ["pebble"],
@@ -245,10 +250,15 @@ def _check_algos(where: str, algos: tuple[str, ...]) -> None:
 
 def _check_folder_name(where: str, name: Any) -> None:
     """A name that becomes one folder below the sweep's ``--out``."""
-    if not isinstance(name, str) or not name or "/" in name or "\\" in name or name in (".", ".."):
+    if not isinstance(name, str) or not name or "/" in name or "\\" in name:
         raise ConfigError(
             f"sweep file: {where} expected a string without '/' (it names a folder under "
             f"--out); got {name!r}."
+        )
+    if name.startswith("."):
+        raise ConfigError(
+            f"sweep file: {where} expected a name that does not start with '.' (it names a "
+            f"folder under --out, and hidden folders are not reported); got {name!r}."
         )
 
 
@@ -266,7 +276,9 @@ def parse_sweep(data: dict[str, Any]) -> SweepSpec:
 
     Raises:
         ConfigError: Unknown keys or train flags (the message names the key and the allowed
-            ones), values of the wrong type, unknown algorithms, no tasks or no seeds.
+            ones), values of the wrong type, unknown algorithms, no tasks or no seeds, a task
+            or override name that is not one folder name (or starts with ``.``), or an
+            override whose ``algos`` lists the baseline.
     """
     if not isinstance(data, dict):
         raise ConfigError(
@@ -349,11 +361,39 @@ def parse_sweep(data: dict[str, Any]) -> SweepSpec:
                     f"sweep file: {where} `algos` expected algorithms the tasks run, from "
                     f"{sorted(planned)}; got {list(applies)}."
                 )
+            if baseline and baseline in applies:
+                raise ConfigError(
+                    f"sweep file: {where} `algos` lists the baseline {baseline!r}, so every "
+                    f"{baseline} trial would run as {baseline}+{name} and none as {baseline} "
+                    "itself, leaving nothing to normalise the scores by; expected algorithms "
+                    f"other than the baseline. Remove {baseline!r} from this `algos` (the "
+                    "baseline keeps its name and settings), or set `baseline` to another "
+                    "algorithm."
+                )
         overrides.append(Override(name, flags, applies))
     return SweepSpec(
         tasks=tuple(tasks), seeds=tuple(seeds), overrides=tuple(overrides) or (Override(""),),
         baseline=baseline or None, name=str(data.get("name", "sweep")),
     )  # fmt: skip
+
+
+def _refuse_duplicate_keys(loader: Any, node: Any) -> None:
+    """Refuse a YAML mapping that names a key twice (PyYAML keeps the last; TOML refuses)."""
+    seen: dict[Any, Any] = {}
+    for key_node, _ in node.value:
+        if key_node.tag == "tag:yaml.org,2002:merge":  # `<<: *anchor` may be overridden
+            continue
+        key = loader.construct_object(key_node)
+        try:
+            first = seen.setdefault(key, key_node.start_mark)
+        except TypeError:  # an unhashable key: PyYAML's own error names it
+            continue
+        if first is not key_node.start_mark:
+            raise ConfigError(
+                f"duplicate key {key!r} at line {key_node.start_mark.line + 1}, column "
+                f"{key_node.start_mark.column + 1} (first at line {first.line + 1}); expected "
+                "each key once in a mapping. Keep one of them."
+            )
 
 
 def _yaml_loader() -> type:
@@ -362,7 +402,9 @@ def _yaml_loader() -> type:
     import yaml
 
     class Loader(yaml.SafeLoader):
-        pass
+        def construct_mapping(self, node: Any, deep: bool = False) -> Any:
+            _refuse_duplicate_keys(self, node)
+            return super().construct_mapping(node, deep=deep)
 
     float_re = re.compile(
         r"""^[-+]?(?:[0-9][0-9_]*\.[0-9_]*(?:[eE][-+]?[0-9]+)?  # 1.5, 1., 1.5e-3
@@ -379,8 +421,8 @@ def load_sweep(path: str | os.PathLike[str]) -> SweepSpec:
     """Read and validate a sweep file: TOML, or YAML when its name ends in ``.yaml``/``.yml``.
 
     Raises:
-        ConfigError: A missing file, a file that does not parse, or any error of
-            :func:`parse_sweep`.
+        ConfigError: A missing file, a file that does not parse, a YAML mapping with a key
+            given twice (named with its line), or any error of :func:`parse_sweep`.
     """
     name = os.fspath(path)
     is_yaml = name.lower().endswith((".yaml", ".yml"))
@@ -403,6 +445,8 @@ def load_sweep(path: str | os.PathLike[str]) -> SweepSpec:
             data = yaml.load(raw.decode("utf-8"), Loader=_yaml_loader())  # noqa: S506
         except (yaml.YAMLError, UnicodeDecodeError) as exc:
             raise ConfigError(f"load_sweep({name!r}): expected a YAML file; {exc}.") from None
+        except ConfigError as exc:  # a duplicate key
+            raise ConfigError(f"load_sweep({name!r}): {exc}") from None
     else:
         try:
             data = tomllib.loads(raw.decode("utf-8"))

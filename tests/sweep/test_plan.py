@@ -1,6 +1,11 @@
 from __future__ import annotations
 
+import contextlib
 import json
+import os
+import socket
+import subprocess
+import sys
 
 import pytest
 
@@ -126,8 +131,8 @@ def test_a_changed_plan_is_refused(tmp_path):
     changed = plan_trials(parse_sweep({**SPEC, "flags": {"steps": 400}}), tmp_path)[0]
     with pytest.raises(
         ConfigError,
-        match=r"holds a trial planned as .*'steps': 300.*; the "
-        r"sweep file now plans .*'steps': 400.*Use another --out",
+        match=r"seed-3 holds a trial planned with other settings than the sweep file now plans "
+        r"\(rerun: False -> \(unset\), steps: 300 -> 400\)\. Use another --out",
     ):
         check_planned(changed)
 
@@ -155,3 +160,81 @@ def test_overrides_leave_the_baseline_as_itself(tmp_path):
         {"name": "b", "algos": ["star"], "eta": 0.5}, {"name": "c", "batch": 64}]})  # fmt: skip
     methods = [t.method for t in plan_trials(spec, tmp_path) if t.seed == 3]
     assert methods == ["sac-true", "star+b", "star+c"]
+
+
+def test_agent_settings_go_only_to_algorithms_whose_agent_config_has_them(tmp_path):
+    flags = {"steps": 300, "eta": 0.3, "beta": 2.0, "exploration_noise": 0.2, "gamma": 0.98}
+    spec = parse_sweep({**SPEC, "algos": ["sac-true", "pebble", "star", "star-no-pr"],
+                        "overrides": [], "flags": flags})  # fmt: skip
+    by_algo = {t.algo: dict(t.flags) for t in plan_trials(spec, tmp_path) if t.seed == 3}
+    assert by_algo["sac-true"] == {"steps": 300, "gamma": 0.98}
+    assert by_algo["pebble"] == {"steps": 300, "gamma": 0.98, "max_feedback": 20,
+                                 "reward_hidden_sizes": [8, 8]}  # fmt: skip
+    assert {k: by_algo["star"][k] for k in flags} == flags
+    assert "eta" not in by_algo["star-no-pr"] and by_algo["star-no-pr"]["exploration_noise"] == 0.2
+
+
+def test_an_agent_setting_no_planned_algorithm_has_is_refused(tmp_path):
+    spec = parse_sweep({**SPEC, "algos": ["sac-true", "pebble"], "overrides": [],
+                        "flags": {"steps": 300, "eta": 0.3}})  # fmt: skip
+    with pytest.raises(ConfigError, match=r"trial Pendulum-v1/sac-true/seed-3: --eta: --algo "
+                       r"sac-true has no STAR policy regularisation"):  # fmt: skip
+        plan_trials(spec, tmp_path)
+
+
+@contextlib.contextmanager
+def live_process(folder, *argv):
+    """A live process of this host with ``argv``, named in the trial folder's train.pid."""
+    code = "import time; print('up', flush=True); time.sleep(120)"
+    proc = subprocess.Popen([sys.executable, "-c", code, *argv], stdout=subprocess.PIPE)
+    try:
+        assert proc.stdout.readline() == b"up\n"
+        (folder / "train.pid").write_text(f"{socket.gethostname()} {proc.pid}\n")
+        yield proc
+    finally:
+        proc.kill()
+        proc.wait()
+        proc.stdout.close()
+
+
+def test_a_trial_whose_train_process_is_alive_here_is_running(tmp_path):
+    trial = plan_trials(parse_sweep(SPEC), tmp_path)[0]
+    check_planned(trial)
+    folder = tmp_path / trial.trial_id
+    with live_process(folder, "--out", trial.out):
+        assert trial_status(trial) == "running"
+        for name in ("config.json", "checkpoint.pt"):
+            (folder / name).write_text("{}")
+        assert trial_status(trial) == "running"  # not resumed beside its live run
+    assert trial_status(trial) == "resumable"  # its process has gone
+    with live_process(folder, "--out", str(tmp_path / "another-trial")):
+        assert trial_status(trial) == "resumable"  # a live process, not this trial's
+    (folder / "train.pid").write_text(f"another-host {os.getpid()}\n")
+    assert trial_status(trial) == "resumable"
+
+
+def test_threads_is_the_trials_cpus(tmp_path):
+    trials = plan_trials(parse_sweep({**SPEC, "flags": {"threads": 3}}), tmp_path)
+    assert {t.threads for t in trials} == {3}
+    assert {t.threads for t in plan_trials(parse_sweep(SPEC), tmp_path)} == {1}
+
+
+def test_a_refused_plan_names_what_differs_and_writes_nothing(tmp_path):
+    from pbrl_gym.sweep.plan import check_plans, plan_differences
+
+    old = plan_trials(parse_sweep(SPEC), tmp_path)
+    check_plans(old[:1])  # one trial folder of an earlier start
+    spec = {**SPEC, "flags": {"steps": 400, "rerun": False}}
+    spec["tasks"] = [{"env": "Pendulum-v1", "name": "new-task"}, *SPEC["tasks"]]
+    trials = plan_trials(parse_sweep(spec), tmp_path)
+    changed = [t for t in trials if t.trial_id == old[0].trial_id]
+    assert plan_differences(changed[0]) == ["steps: 300 -> 400"]
+    with pytest.raises(ConfigError, match=r"other settings than the sweep file now plans "
+                       r"\(steps: 300 -> 400\)\. Use another --out"):  # fmt: skip
+        check_plans(trials)
+    assert not (tmp_path / "new-task").exists()  # nothing written for the refused plan
+    ok = [t for t in trials if t.task == "new-task"]
+    check_plans(ok)
+    assert all(os.path.exists(os.path.join(t.out, "trial.json")) for t in ok)
+    (tmp_path / old[0].trial_id / "trial.json").write_text("{")
+    assert plan_differences(old[0]) == ["trial.json: unreadable -> the plan"]

@@ -93,3 +93,49 @@ def test_bad_recorded_files_get_clear_errors(tmp_path, capsys):
         load_recorded(bad)
     assert main(["report", str(tmp_path), "--recorded", str(bad), "--no-plots"]) == 2
     assert "missing env" in capsys.readouterr().err
+
+
+def test_a_recorded_finished_trial_wins_over_an_unfinished_copy_in_the_folder(tmp_path):
+    csv = _record(tmp_path)  # seed 0 finished (final 10.0), seed 1 stopped
+    new = tmp_path / "new"
+    # seed 0 started here too and stopped after one evaluation; seed 1 stopped here as well
+    write_trial(new, "cheetah", CHEETAH, "sac-true", 0, [0.7], finished=False,
+                flags={"steps": 200})  # fmt: skip
+    write_trial(new, "cheetah", CHEETAH, "sac-true", 1, [0.9], finished=False,
+                flags={"steps": 200})  # fmt: skip
+    table = gather(str(new), csv)
+    seed0 = table[table["seed"] == 0]
+    assert seed0["score"].tolist() == [2.0, 10.0] and seed0["final"].tolist() == [False, True]
+    seed1 = table[table["seed"] == 1]  # neither finished it: the folder's rows
+    assert seed1["score"].tolist() == [9.0] and not seed1["final"].any()
+    # the sweep counts the same trial as done, and the report scores it
+    spec = parse_sweep(tomllib.loads(SWEEP.replace("seeds = [0, 1]", "seeds = [0]")))
+    result = run_sweep(spec, new, recorded=csv, echo=lambda s: None)
+    assert result.skipped == ["cheetah/sac-true/seed-0"]
+    text = report(str(new), baseline=None, recorded=csv, plots=False, reps=20)["markdown"]
+    assert "| cheetah | 10 ± 0 (n=1) |" in text and "have not finished" not in text
+
+
+def _rows(csv):
+    return csv.read_text().splitlines()
+
+
+def test_a_recorded_file_that_holds_a_trial_twice_is_refused(tmp_path):
+    csv = _record(tmp_path)
+    lines = _rows(csv)
+    twice = tmp_path / "twice.csv"
+    twice.write_text("\n".join(lines + lines[1:]) + "\n")  # the file joined with itself
+    with pytest.raises(
+        ConfigError,
+        match=r"--recorded '.*twice.csv': trial cheetah/sac-true/seed-0 has 2 final rows; "
+        r"expected one per trial",
+    ):
+        load_recorded(twice)
+    step = tmp_path / "step.csv"  # only the stopped seed 1's one row given twice
+    seed1 = [row for row in lines[1:] if ",1,100," in row]
+    step.write_text("\n".join(lines + seed1) + "\n")
+    with pytest.raises(ConfigError, match=r"--recorded '.*step.csv': trial "
+                       r"cheetah/sac-true/seed-1 has 2 rows at step 100; expected one row per "
+                       r"evaluation"):  # fmt: skip
+        load_recorded(step)
+    assert main(["report", str(tmp_path / "old"), "--recorded", str(twice), "--no-plots"]) == 2

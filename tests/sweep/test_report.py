@@ -45,6 +45,24 @@ def sweep_dir(tmp_path):
     return tmp_path
 
 
+def test_the_bootstrap_is_reproducible_and_leaves_numpys_rng_alone():
+    from rliable import metrics
+
+    from pbrl_gym.sweep.report import bootstrap
+
+    mat = np.arange(15.0).reshape(5, 3) % 7
+    cis = []
+    for other in (1, 2):  # whatever state NumPy's global RNG is in
+        np.random.seed(other)
+        cis.append(bootstrap({"m": mat}, metrics.aggregate_iqm, seed=0, reps=100)[1]["m"])
+    np.testing.assert_array_equal(cis[0], cis[1])
+    np.random.seed(7)
+    expected = np.random.random()
+    np.random.seed(7)
+    bootstrap({"m": mat}, metrics.aggregate_iqm, seed=0, reps=100)
+    assert np.random.random() == expected  # its state is as it was
+
+
 def test_suite_of():
     assert [suite_of(e) for e in (CHEETAH, BUTTON, "Pendulum-v1")] == [
         "dm_control", "metaworld", "other"]  # fmt: skip
@@ -232,3 +250,122 @@ def test_a_folder_of_sweep_folders_points_to_them(tmp_path):
     with pytest.raises(ConfigError, match=r"found none\. The sweep folders below it are "
                                           r"\['.*s1'\]: report each one"):  # fmt: skip
         gather(str(tmp_path))
+
+
+def _own_matrix_case(root):
+    """Final returns (10 x the scores below) of three tasks with a positive sac-true mean (20
+    on each) and one, D, with a negative one; star's C seed 2 has not finished and pebble ran
+    on A only."""
+    runs = {
+        "A": {"sac-true": [1, 2, 3], "star": [2, 3, 4], "pebble": [1, 1, 4]},
+        "B": {"sac-true": [2, 2, 2], "star": [1, 2, 3]},
+        "C": {"sac-true": [1, 1, 4], "star": [4, 2]},
+        "D": {"sac-true": [-1, -2], "star": [-0.5, -1]},
+    }
+    for task, methods in runs.items():
+        for method, scores in methods.items():
+            for seed, s in enumerate(scores):
+                write_trial(root, task, "Pendulum-v1", method, seed, [0.0, float(s)])
+    write_trial(root, "C", "Pendulum-v1", "star", 2, [0.0], finished=False)
+
+
+def test_each_methods_aggregate_uses_its_own_tasks_and_runs(tmp_path):
+    import warnings
+
+    from rliable import library as rly
+    from rliable import metrics
+
+    _own_matrix_case(tmp_path)
+    out = report(str(tmp_path), baseline="sac-true", pairs=[("star", "sac-true")], reps=200,
+                 plots=False)  # fmt: skip
+    rows = {(r["method"], r["metric"]): r for r in out["scores"] if r["group"] == "all"}
+    # normalised (runs x tasks A, B, C; D's baseline mean is -15, so D is left out)
+    own = {
+        "sac-true": np.array([[0.5, 1, 0.5], [1, 1, 0.5], [1.5, 1, 2]]),
+        "star": np.array([[1, 0.5, 2], [1.5, 1, 1]]),  # C has 2 finished runs: 2 x 3
+        "pebble": np.array([[0.5], [0.5], [2]]),  # only A
+    }
+    by_hand = {"sac-true": (0.9, 1.0), "star": (1.125, 7 / 6), "pebble": (1.0, 1.0)}
+    for m, mat in own.items():
+        iqm, mean = rows[(m, "iqm")], rows[(m, "mean")]
+        assert (iqm["tasks"], iqm["runs_per_task"]) == (mat.shape[1], mat.shape[0])
+        assert (iqm["estimate"], mean["estimate"]) == pytest.approx(by_hand[m])
+        assert iqm["estimate"] == pytest.approx(metrics.aggregate_iqm(mat))
+        np.random.seed(0)  # rliable resamples with NumPy's global RNG
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", FutureWarning)
+            _, ci = rly.get_interval_estimates(
+                {m: mat}, lambda x: np.array([metrics.aggregate_iqm(x), metrics.aggregate_mean(x)]),
+                reps=200, random_state=np.random.RandomState(0),
+            )  # fmt: skip
+        assert (iqm["ci_low"], iqm["ci_high"]) == pytest.approx(tuple(ci[m][:, 0]))
+        assert (mean["ci_low"], mean["ci_high"]) == pytest.approx(tuple(ci[m][:, 1]))
+    text = out["markdown"]
+    assert "| all | sac-true | 3 x 3 | 0.900 [" in text and "| all | pebble | 1 x 3 |" in text
+    assert "| all | star | 3 x 2 | 1.125 [" in text
+    assert (
+        "all / star: the aggregate covers 3 tasks x 2 runs of its 10 finished runs on 4 tasks "
+        "(1 task without a normalisable baseline left out; every task is cut to its smallest "
+        "run count, 2, the lowest seeds)"
+    ) in text
+    assert (
+        "all / sac-true: the aggregate covers 3 tasks x 3 runs of its 11 finished runs on 4 "
+        "tasks (1 task without a normalisable baseline left out)"
+    ) in text
+    assert "all / pebble" not in text
+    # P(star > sac-true) on the raw scores of A, B, C and D (2 runs each): Mann-Whitney per
+    # task 3.5/4, 1/4, 4/4, 3.5/4; D counts although its baseline mean is below 0
+    (prob,) = out["improvement"]
+    assert prob["probability"] == pytest.approx(0.75)
+    assert (prob["tasks"], prob["runs_per_task"]) == (4, 2)
+
+
+def test_an_aggregate_row_does_not_depend_on_the_other_methods(tmp_path):
+    _own_matrix_case(tmp_path)
+    with_pebble = report(str(tmp_path), reps=100, plots=False)["scores"]
+    for folder in (tmp_path / "A" / "pebble").iterdir():
+        for f in folder.iterdir():
+            f.unlink()
+        folder.rmdir()
+    without = report(str(tmp_path), reps=100, plots=False)["scores"]
+    star = [r for r in with_pebble if r["method"] == "star"]
+    assert star == [r for r in without if r["method"] == "star"]
+
+
+def test_probability_of_improvement_needs_no_positive_baseline(tmp_path):
+    for seed, (b, m) in enumerate([(-5.0, -4.0), (-6.0, -3.0)]):
+        write_trial(tmp_path, "pend", "Pendulum-v1", "sac-true", seed, [b])
+        write_trial(tmp_path, "pend", "Pendulum-v1", "star", seed, [m])
+    out = report(str(tmp_path), pairs=[("star", "sac-true")], reps=50, plots=False)
+    (prob,) = out["improvement"]
+    assert prob["probability"] == pytest.approx(1.0) and prob["tasks"] == 1
+    assert "no probability of improvement" not in out["markdown"]
+    assert "## Probability of improvement (raw scores, all shared tasks)" in out["markdown"]
+
+
+def test_the_score_heading_names_the_baseline_or_raw_scores(sweep_dir):
+    text = report(str(sweep_dir), reps=50, plots=False)["markdown"]
+    assert "## Normalised score (method / sac-true per task), rliable" in text
+    text = report(str(sweep_dir), baseline=None, reps=50, plots=False)["markdown"]
+    assert "## Raw score (no baseline), rliable" in text and "Normalised" not in text
+
+
+def test_a_damaged_sweep_json_gets_the_designed_error(sweep_dir):
+    planned = [f"cheetah/{m}/seed-{s}" for m in ("sac-true", "star") for s in (0, 1)]
+    _plan(sweep_dir, planned)
+    text = (sweep_dir / "sweep.json").read_text()
+    (sweep_dir / "sweep.json").write_text(text[:20])
+    with pytest.raises(ConfigError, match=r"sweep.json is damaged \(JSONDecodeError: .*start the "
+                                          r"sweep again to rewrite it"):  # fmt: skip
+        report(str(sweep_dir), reps=50, plots=False)
+    (sweep_dir / "sweep.json").write_text(json.dumps({"trials": planned, "baseline": 3}))
+    with pytest.raises(ConfigError, match=r"sweep.json is damaged \(TypeError: baseline 3"):
+        report(str(sweep_dir), reps=50, plots=False)
+
+
+def test_the_baseline_comes_from_sweep_json(sweep_dir):
+    planned = [f"cheetah/{m}/seed-{s}" for m in ("sac-true", "star") for s in (0, 1)]
+    _plan(sweep_dir, planned, baseline=None)
+    assert "Baseline: None" in report(str(sweep_dir), reps=50, plots=False)["markdown"]
+    (sweep_dir / "sweep.json").write_text(json.dumps({"trials": planned}))  # no baseline key
+    assert "Baseline: sac-true" in report(str(sweep_dir), reps=50, plots=False)["markdown"]

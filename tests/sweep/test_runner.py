@@ -199,3 +199,138 @@ def test_sweep_runs_on_a_cluster_started_with_ray_start(tmp_path):
     assert "with Ray token authentication (RAY_AUTH_MODE=token" in res.stdout
     assert "finished 1 trials, 0 were done before, 0 failed" in res.stdout
     assert (tmp_path / "out" / "Pendulum-v1" / "sac-true" / "seed-0" / "eval.json").exists()
+
+
+def _recorded_sweep(tmp_path):
+    """The test_recorded sweep file (cheetah, sac-true, seeds 0 and 1) and a results.csv that
+    holds seed 0 as finished."""
+    from test_recorded import SWEEP, _record
+
+    path = tmp_path / "rec.toml"
+    path.write_text(SWEEP)
+    return path, _record(tmp_path)
+
+
+def test_dry_run_takes_recorded_and_shows_running_trials(tmp_path, capsys):
+    from test_plan import live_process
+
+    from pbrl_gym.sweep.plan import check_planned
+
+    path, csv = _recorded_sweep(tmp_path)
+    out = tmp_path / "o"
+    seed0, seed1 = plan_trials(load_sweep(path), out)
+    check_planned(seed1)
+    with live_process(tmp_path / "o" / seed1.trial_id, "--out", seed1.out):
+        assert main(["sweep", str(path), "--out", str(out), "--recorded", str(csv),
+                     "--dry-run"]) == 0  # fmt: skip
+        lines = capsys.readouterr().out.splitlines()
+        assert lines[0].startswith("cheetah/sac-true/seed-0  recorded  pbrl-gym train ")
+        assert lines[1].startswith("cheetah/sac-true/seed-1  running  pbrl-gym train ")
+        assert (
+            lines[-1] == "2 trials (1 running, 1 recorded); --dry-run: nothing was run or written"
+        )
+        # a real start leaves the running trial alone (and, with nothing else to do, no Ray)
+        echoed: list[str] = []
+        result = run_sweep(load_sweep(path), out, recorded=csv, echo=echoed.append)
+        assert result.skipped == [seed0.trial_id] and result.running == [seed1.trial_id]
+        assert not result.done and not result.failed
+        assert echoed[1] == ("1 trials are running in another process on this host (their "
+                             "train.pid) and are left alone: cheetah/sac-true/seed-1")  # fmt: skip
+    changed = tmp_path / "changed.toml"
+    changed.write_text(path.read_text().replace("steps = 200", "steps = 400"))
+    assert main(["sweep", str(changed), "--out", str(tmp_path / "p"), "--recorded", str(csv),
+                 "--dry-run"]) == 2  # fmt: skip
+    assert "recorded with the train flags" in capsys.readouterr().err
+
+
+def test_one_sweep_at_a_time_per_folder(tmp_path, capsys):
+    from pbrl_gym.sweep.runner import LOCK_FILE, sweep_lock
+
+    path, csv = _recorded_sweep(tmp_path)
+    out = tmp_path / "o"
+    out.mkdir()
+    code = (
+        "import sys, time; from pbrl_gym.sweep.runner import sweep_lock\n"
+        "with sweep_lock(sys.argv[1]):\n    print('up', flush=True); time.sleep(120)"
+    )
+    other = subprocess.Popen([sys.executable, "-c", code, str(out)], stdout=subprocess.PIPE,
+                             env={**os.environ, "PYTHONPATH": os.getcwd()})  # fmt: skip
+    try:
+        assert other.stdout.readline() == b"up\n"
+        assert main(["sweep", str(path), "--out", str(out), "--recorded", str(csv)]) == 2
+        err = capsys.readouterr().err
+        assert (
+            f"is in use by another pbrl-gym sweep (host {socket.gethostname()} pid {other.pid} "
+            f"holds {out / LOCK_FILE}); expected one sweep at a time"
+        ) in err
+        assert not list(out.glob("*/*/*/trial.json")) and not (out / "sweep.json").exists()
+    finally:
+        other.kill()
+        other.wait()
+        other.stdout.close()
+    with sweep_lock(str(out)):  # free again once its holder has gone
+        pass
+    result = run_sweep(load_sweep(_one_seed(path)), out, recorded=csv, echo=lambda s: None)
+    assert result.skipped == ["cheetah/sac-true/seed-0"]
+
+
+def _one_seed(path):
+    one = path.with_name("one.toml")
+    one.write_text(path.read_text().replace("seeds = [0, 1]", "seeds = [0]"))
+    return one
+
+
+def test_a_refused_start_writes_no_trial_json_and_sweep_json_is_replaced_whole(tmp_path):
+    from pbrl_gym.errors import ConfigError
+    from pbrl_gym.sweep.plan import check_planned
+
+    path, csv = _recorded_sweep(tmp_path)
+    out = tmp_path / "o"
+    one = load_sweep(_one_seed(path))
+    run_sweep(one, out, recorded=csv, echo=lambda s: None)
+    before = (out / "sweep.json").read_text()
+    stale = plan_trials(load_sweep(_with_steps(path, 100)), out)[1]
+    check_planned(stale)  # seed 1's folder was planned for 100 steps
+    longer = _with_task(path, "walker", "dm_control/walker-walk-v0")  # a new task first
+    with pytest.raises(ConfigError, match=r"seed-1 holds a trial planned with other settings "
+                       r"than the sweep file now plans \(steps: 100 -> 200\)"):  # fmt: skip
+        run_sweep(load_sweep(longer), out, recorded=csv, echo=lambda s: None)
+    assert not (out / "walker").exists() and (out / "sweep.json").read_text() == before
+    (out / "sweep.json.tmp").mkdir()  # a write that fails leaves the old sweep.json whole
+    with pytest.raises(OSError):
+        run_sweep(one, out, recorded=csv, echo=lambda s: None)
+    assert (out / "sweep.json").read_text() == before
+
+
+def _with_steps(path, steps):
+    other = path.with_name(f"steps{steps}.toml")
+    other.write_text(path.read_text().replace("steps = 200", f"steps = {steps}"))
+    return other
+
+
+def _with_task(path, name, env):
+    other = path.with_name(f"{name}.toml")
+    text = path.read_text().replace("[[tasks]]", f'[[tasks]]\nname = "{name}"\nenv = "{env}"\n'
+                                    "[[tasks]]", 1)  # fmt: skip
+    other.write_text(text)
+    return other
+
+
+@pytest.mark.slow
+def test_a_trial_reserves_its_threads(tmp_path):
+    spec = parse_sweep(
+        {
+            "seeds": [0, 1],
+            "algos": ["sac-true"],
+            "flags": {**TINY, "threads": 2},
+            "tasks": [{"env": "Pendulum-v1"}],
+        }
+    )
+    lines: list[str] = []
+    result = run_sweep(spec, tmp_path, max_parallel=3, echo=lines.append, poll_s=1)
+    assert len(result.done) == 2 and not result.failed
+    assert not any(line.startswith("done 0, running 2") for line in lines), lines  # 2 + 2 > 3
+    # a trial that needs more CPUs than --max-parallel runs alone rather than never
+    alone = parse_sweep({"seeds": [0], "algos": ["sac-true"], "flags": {**TINY, "threads": 2},
+                         "tasks": [{"env": "Pendulum-v1", "name": "alone"}]})  # fmt: skip
+    assert run_sweep(alone, tmp_path / "x", max_parallel=1, echo=lines.append, poll_s=1).done

@@ -167,7 +167,7 @@ def test_a_missing_file_names_the_path(tmp_path):
         load_sweep(tmp_path / "nope.toml")
 
 
-@pytest.mark.parametrize("name", [2024, "../../escape", "..", ""])
+@pytest.mark.parametrize("name", [2024, "../../escape", ""])
 def test_task_and_override_names_must_be_one_folder_name(name):
     with pytest.raises(ConfigError, match=r"#1 `name` expected a string without '/' \(it names"):
         parse_sweep({**BASE, "tasks": [{"env": "Pendulum-v1", "name": name}]})
@@ -227,3 +227,62 @@ def test_the_docs_sweep_file_plans(tmp_path):
     block = re.search(r"```toml\n(.*?)```", text, re.S).group(1)
     trials = plan_trials(parse_sweep(tomllib.loads(block)), tmp_path)
     assert sorted({t.method for t in trials}) == ["pebble", "sac-true", "star+eta0.3"]
+
+
+@pytest.mark.parametrize("name", [".pend", "..", "."])
+def test_names_starting_with_a_dot_are_refused(name):
+    with pytest.raises(ConfigError, match=r"#1 `name` expected a name that does not start with "
+                                          rf"'\.' .*; got '\{name}'"):  # fmt: skip
+        parse_sweep({**BASE, "tasks": [{"env": "Pendulum-v1", "name": name}]})
+    with pytest.raises(ConfigError, match=r"\[\[overrides\]\] #1 `name` expected a name that"):
+        parse_sweep({**BASE, "overrides": [{"name": name, "eta": 0.3}]})
+
+
+def test_an_override_of_the_baseline_is_refused():
+    with pytest.raises(
+        ConfigError,
+        match=r"\[\[overrides\]\] #1 `algos` lists the baseline 'sac-true', so every sac-true "
+        r"trial would run as sac-true\+small and none as sac-true itself.*Remove 'sac-true' "
+        r"from this `algos`",
+    ):
+        parse_sweep({"algos": ["sac-true", "star"], "tasks": [{"env": "Pendulum-v1"}],
+                     "overrides": [{"name": "small", "algos": ["sac-true", "star"],
+                                    "hidden": 16}]})  # fmt: skip
+    # with raw scores (no baseline) an override may name any algorithm
+    spec = parse_sweep(
+        {
+            "algos": ["sac-true", "star"],
+            "baseline": "star",
+            "tasks": [{"env": "Pendulum-v1"}],
+            "overrides": [{"name": "small", "algos": ["sac-true"], "hidden": 16}],
+        }
+    )
+    assert spec.baseline == "star"
+
+
+@pytest.mark.parametrize(
+    ("text", "match"),
+    [
+        ("algos: [star]\nflags: {steps: 300, hidden: 16, steps: 30000}\n"
+         "tasks: [{env: Pendulum-v1}]\n",
+         r"duplicate key 'steps' at line 2, column 33 \(first at line 2\)"),
+        ("algos: [star]\ntasks:\n  - env: Pendulum-v1\n    max_feedback: 10\n"
+         "    max_feedback: 1000\n",
+         r"duplicate key 'max_feedback' at line 5, column 5 \(first at line 4\)"),
+        ("seeds: [0]\nalgos: [star]\ntasks: [{env: Pendulum-v1}]\nseeds: [1]\n",
+         r"duplicate key 'seeds' at line 4, column 1 \(first at line 1\)"),
+    ],
+)  # fmt: skip
+def test_yaml_duplicate_keys_are_refused_as_in_toml(tmp_path, text, match):
+    path = tmp_path / "dup.yaml"
+    path.write_text(text)
+    with pytest.raises(ConfigError, match=r"load_sweep\('.*dup.yaml'\): " + match):
+        load_sweep(path)
+
+
+def test_yaml_merge_keys_may_be_overridden(tmp_path):
+    path = tmp_path / "merge.yaml"
+    path.write_text("algos: [star]\nbase: &b {steps: 300, hidden: 16}\n"
+                    "tasks: [{env: Pendulum-v1, <<: *b, steps: 400}]\n")  # fmt: skip
+    with pytest.raises(ConfigError, match=r"unknown key 'base' in the top level"):
+        load_sweep(path)  # merged and overridden without a duplicate-key error

@@ -9,8 +9,9 @@
   charts (``pbrl-gym report``);
 * :mod:`pbrl_gym.sweep.cli`: the two subcommands.
 
-Ray, rliable and matplotlib come with the ``sweep`` extra (``pip install 'pbrl-gym[sweep]'``);
-they are imported only when a sweep runs or a report is made, never by ``pbrl-gym train``.
+Ray, rliable and matplotlib come with the ``sweep`` extra (``pip install -e '.[sweep]'``, part
+of ``[all]``); they are imported only when a sweep runs or a report is made, never by
+``pbrl-gym train``.
 
 Example:
     >>> from pbrl_gym.sweep import load_sweep, plan_trials

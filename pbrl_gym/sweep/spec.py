@@ -438,8 +438,8 @@ def load_sweep(path: str | os.PathLike[str]) -> SweepSpec:
             import yaml
         except ImportError:
             raise ConfigError(
-                f"load_sweep({name!r}): YAML sweep files need PyYAML: pip install "
-                "'pbrl-gym[sweep]' (or write the file as TOML)."
+                f"load_sweep({name!r}): YAML sweep files need PyYAML, in the sweep extra "
+                "(pip install -e '.[sweep]' in the pbrl-gym checkout), or write the file as TOML."
             ) from None
         try:
             data = yaml.load(raw.decode("utf-8"), Loader=_yaml_loader())  # noqa: S506

@@ -194,7 +194,7 @@ def _stopped(web: Any, message: str) -> None:
     if web is not None:
         from agents.web_teacher import close_web_teacher
 
-        close_web_teacher(web)
+        close_web_teacher(web, take_answers=False)  # they stay queued for the resumed run
     print(f"\n{message}", file=sys.stderr)
 
 

@@ -61,10 +61,22 @@ def web_teacher(spec: Any, env: gym.Env, bar: Any) -> Any:
     return teacher
 
 
-def close_web_teacher(teacher: Any) -> dict[str, float]:
-    """Print the labelling summary, stop the page; returns its figures for ``eval.json``."""
+def close_web_teacher(teacher: Any, take_answers: bool = True) -> dict[str, float]:
+    """Train on the answers that came in since the last round (``take_answers``; the run's
+    final checkpoint is saved after this), print the labelling summary and stop the page;
+    returns its figures for ``eval.json``. A stopped run passes ``take_answers=False``: its
+    checkpoint is already saved, and those answers stay queued for the resumed run."""
     from pbrl_gym.human.annotators import agreement_text
 
+    try:
+        if take_answers and teacher.session is not None:
+            info = teacher.session.flush_teacher()
+            if info is not None:
+                print(f"trained on the answers that came in since the last round: "
+                      f"{int(info['num_feedback'])} labels in all", file=sys.stderr)  # fmt: skip
+    except BaseException:
+        teacher.close()
+        raise
     progress = teacher.queue.progress()
     counts = ", ".join(f"{k}: {v}" for k, v in progress["by_annotator"].items()) or "none"
     agree = progress["agreement"]

@@ -103,6 +103,10 @@ class PreferenceSession:
         texts of earlier versions)."""
         self.source = f"{signature}|T={config.segment_length}|{uuid.uuid4().hex}"
         """What this session's query batches carry as :attr:`PairBatch.source`."""
+        self.run_id = uuid.uuid4().hex
+        """Id of the training run: kept in :meth:`state_dict`, so that a session loaded from a
+        checkpoint has the id of the run that saved it (a web teacher's queue serves only the
+        run it belongs to)."""
         self._callbacks: list[RewardCallback] = []
         self._pairs: list[PairBatch] = []
         self._asked: set[int] = set()
@@ -216,7 +220,9 @@ class PreferenceSession:
                 return None  # no pair yet: retried on the next step
             self._due = False
             return self.request_feedback()
-        self._due = False
+        if self._due:  # the budget is spent: answers that came in late are still trained on
+            self._due = False
+            return self.flush_teacher()
         return None
 
     # ------------------------------------------------------------------ queries
@@ -433,8 +439,10 @@ class PreferenceSession:
         teacher, store, train, fire callbacks.
 
         Returns:
-            The training info, or None when the label budget is spent, fewer than two complete
-            segments are recorded, or the round stored no label and none was stored before.
+            The training info, or None when fewer than two complete segments are recorded, or
+            the round stored no label and none was stored before. Once the label budget is
+            spent, no pair is asked: the round trains on the answers the teacher received late
+            (:meth:`flush_teacher`), and returns None when there were none.
 
         Raises:
             FeedbackNotSavedError: The store could not be written; nothing of the round was
@@ -453,6 +461,8 @@ class PreferenceSession:
         available = self.segments.num_valid_starts()
         distinct = available * (available - 1) // 2  # pairs of two different segments
         k = min(n or self.config.queries_per_feedback, budget, distinct)
+        if budget <= 0:
+            return self.flush_teacher()
         if k <= 0:
             return None
         batch = self.query(k, sampler, window)
@@ -475,6 +485,20 @@ class PreferenceSession:
             return None
         return self.train_reward()
 
+    def flush_teacher(self) -> dict[str, float] | None:
+        """Store the answers the teacher received after their round was asked, and train the
+        reward model on them: for a teacher with the optional ``flush() -> int`` hook (it gives
+        the session those answers and returns how many labels were stored), such as the web
+        teacher. Pairs asked count against the budget when asked, so this spends none.
+
+        Returns:
+            The training info, or None when no label came in (or the teacher has no hook).
+        """
+        flush = getattr(self.teacher, "flush", None)
+        if not callable(flush) or not flush():
+            return None
+        return self.train_reward()
+
     def close(self) -> None:
         """Close the store (labels are already committed)."""
         if self.store is not None:
@@ -482,10 +506,14 @@ class PreferenceSession:
 
     # ------------------------------------------------------------------ checkpoints
     def state_dict(self) -> dict[str, Any]:
-        """Reward model, labelled pairs, recorded segments, counters and RNG state."""
-        return session_state(self)
+        """Reward model, labelled pairs, recorded segments, counters, RNG state and run id."""
+        return {**session_state(self), "run_id": self.run_id}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         """Restore what :meth:`state_dict` returned (see
-        :func:`~pbrl_gym.session_state.load_session_state`)."""
+        :func:`~pbrl_gym.session_state.load_session_state`); the session takes the run id of
+        the state (a state saved before run ids were kept leaves its own)."""
         load_session_state(self, state)
+        run_id = state.get("run_id")
+        if isinstance(run_id, str) and run_id:
+            self.run_id = run_id

@@ -30,6 +30,11 @@ class Teacher(Protocol):
     ``label(batch)`` returns an ``(n,)`` float array with values in {0.0, 0.5, 1.0} or NaN.
     An optional ``name`` attribute is recorded with every stored label, or, per pair, an
     optional ``pair_names`` list for the last batch (the web teacher's ``web:<annotator>``).
+    A teacher whose answers may come after its round (the web teacher) has an optional
+    ``flush() -> int`` hook: it gives the session the answers that came in since and returns how
+    many labels were stored; the session calls it once the label budget is spent, at each round
+    that falls due (:meth:`~pbrl_gym.session.PreferenceSession.flush_teacher`). Scripted
+    teachers answer at once and have none.
     """
 
     def label(self, batch: PairBatch) -> np.ndarray: ...

@@ -1,4 +1,5 @@
-"""Human preference labels through a local web page (``pip install 'pbrl-gym[web]'``).
+"""Human preference labels through a local web page (the ``web`` extra:
+``pip install -e '.[web]'`` in the checkout).
 
 * :class:`WebTeacher`: a :class:`~pbrl_gym.Teacher` that queues each round's pairs for people;
 * :mod:`.queue`: the SQLite queue of pairs, assignments and answers;

@@ -9,8 +9,9 @@ answered; a restarted server or training run finds them again.
 Tables: ``pairs`` (one row per pair: round, status, overlap, the pair's arrays, whether
 training took its answer and under which pair id), ``answers``
 (pair, annotator, choice, label, time; one per annotator and pair), ``assignments`` (which pair
-an annotator's page shows; a lease that expires) and ``nonces`` (every mutating request's id,
-so a replayed request is refused).
+an annotator's page shows; a lease that expires), ``nonces`` (the id of every mutating request
+of the last :data:`NONCE_TTL_S` seconds, so a replayed request is refused) and ``meta`` (the run
+id of the training run the queue belongs to).
 
 Example:
     >>> import tempfile, os
@@ -60,7 +61,12 @@ _SCHEMA = (
     "CREATE TABLE IF NOT EXISTS assignments (key TEXT, annotator TEXT, at REAL, "
     "PRIMARY KEY (key, annotator))",
     "CREATE TABLE IF NOT EXISTS nonces (nonce TEXT PRIMARY KEY, time REAL)",
+    "CREATE INDEX IF NOT EXISTS nonces_by_time ON nonces (time)",
+    "CREATE TABLE IF NOT EXISTS meta (name TEXT PRIMARY KEY, value TEXT)",
 )
+NONCE_TTL_S = 86_400.0
+"""Seconds a request's nonce is kept (a replay within them is refused); older ones are deleted,
+so the table stays small."""
 
 
 class UnknownPairError(FeedbackError, LookupError):
@@ -171,9 +177,62 @@ class LabelQueue:
         with self._tx() as c:
             c.execute("UPDATE pairs SET status = 'ready' WHERE key = ?", (key,))
 
+    def set_failed(self, key: str, reason: str) -> None:
+        """Mark a pair whose clips could not be rendered: it is never shown (so nobody waits
+        for its answer) until a later render succeeds (:meth:`set_ready`); ``reason`` is kept
+        in its info as ``render_error``."""
+        with self._tx() as c:
+            row = c.execute("SELECT info FROM pairs WHERE key = ?", (key,)).fetchone()
+            if row is None:
+                raise UnknownPairError(f"LabelQueue.set_failed: no pair {key!r} in {self.path}.")
+            info = json.loads(row[0]) | {"render_error": str(reason)}
+            c.execute(
+                "UPDATE pairs SET status = 'failed', info = ? WHERE key = ?",
+                (json.dumps(info), key),
+            )
+
+    def failed(self, keys: Sequence[str] | None = None) -> set[str]:
+        """Keys of the pairs whose clips could not be rendered, among ``keys`` if given."""
+        rows = {r[0] for r in self._query("SELECT key FROM pairs WHERE status = 'failed'")}
+        return rows if keys is None else rows.intersection(keys)
+
     def pending_render(self) -> list[tuple[str, bytes]]:
-        """``(key, payload)`` of pairs whose clips were never finished (e.g. a killed run)."""
-        return self._query("SELECT key, payload FROM pairs WHERE status = 'rendering' ORDER BY seq")
+        """``(key, payload)`` of pairs whose clips were never finished (e.g. a killed run) or
+        could not be rendered (:meth:`set_failed`)."""
+        return self._query(
+            "SELECT key, payload FROM pairs WHERE status IN ('rendering', 'failed') ORDER BY seq"
+        )
+
+    def info(self, key: str) -> dict[str, Any]:
+        """The info given to :meth:`add_pairs` for ``key`` (``steps``, ``fps``, ...)."""
+        rows = self._query("SELECT info FROM pairs WHERE key = ?", (key,))
+        if not rows:
+            raise UnknownPairError(f"LabelQueue.info: no pair {key!r} in {self.path}.")
+        return json.loads(rows[0][0])
+
+    # ------------------------------------------------------------------ the owning run
+    @property
+    def run_id(self) -> str | None:
+        """Id of the training run this queue belongs to (None: no run claimed it yet, or a
+        queue written before run ids were recorded)."""
+        rows = self._query("SELECT value FROM meta WHERE name = 'run_id'")
+        return rows[0][0] if rows else None
+
+    def set_run_id(self, run_id: str) -> None:
+        """Record that the queue belongs to the run ``run_id``."""
+        if not isinstance(run_id, str) or not run_id:
+            raise ConfigError(f"LabelQueue.set_run_id: expected a run id; got {run_id!r}.")
+        with self._tx() as c:
+            c.execute("INSERT OR REPLACE INTO meta VALUES ('run_id', ?)", (run_id,))
+
+    def num_pairs(self) -> int:
+        """Pairs ever queued."""
+        return self._query("SELECT COUNT(*) FROM pairs")[0][0]
+
+    def last_payload(self) -> bytes | None:
+        """The payload of the latest queued pair (None: the queue is empty)."""
+        rows = self._query("SELECT payload FROM pairs ORDER BY seq DESC LIMIT 1")
+        return rows[0][0] if rows else None
 
     def payload(self, key: str) -> bytes:
         """The bytes given to :meth:`add_pairs` for ``key``."""
@@ -254,10 +313,12 @@ class LabelQueue:
             )
 
     def unanswered(self) -> int:
-        """Pairs without any answer."""
-        return self._query("SELECT COUNT(*) FROM pairs WHERE key NOT IN (SELECT key FROM answers)")[
-            0
-        ][0]
+        """Pairs without any answer that are shown or will be once rendered (pairs whose render
+        failed are left out)."""
+        return self._query(
+            "SELECT COUNT(*) FROM pairs WHERE status != 'failed' AND key NOT IN "
+            "(SELECT key FROM answers)"
+        )[0][0]
 
     # ------------------------------------------------------------------ annotator side
     def next_pair(self, annotator: str) -> dict[str, Any] | None:
@@ -348,9 +409,12 @@ class LabelQueue:
     def undo(self, annotator: str, nonce: str) -> dict[str, Any]:
         """Delete ``annotator``'s latest answer and give them that pair again.
 
+        An answer training did not take (a second annotator's answer to a pair whose first
+        answer training took, or a skip beside another annotator's answer) can be undone too.
+
         Raises:
             LabelConflictError: Replayed ``nonce``, no answer to undo, or training has already
-                taken it.
+                taken it (the answer itself, or the skip that closed the pair).
         """
         now = time.time()
         with self._tx() as c:
@@ -361,20 +425,30 @@ class LabelQueue:
                 (annotator,),
             ).fetchone()
             if row is None:
-                raise LabelConflictError(f"undo: {annotator!r} has no label to undo.")
-            if row[3]:
-                raise LabelConflictError(
-                    f"undo: {annotator!r}'s last label (pair {row[1]}) has already been used to "
-                    "train the reward model and cannot be undone."
-                )
-            c.execute("DELETE FROM answers WHERE id = ?", (row[0],))
-            c.execute(
-                "INSERT OR REPLACE INTO assignments VALUES (?, ?, ?)", (row[1], annotator, now)
-            )
-        return {"key": row[1], "choice": row[2]}
+                raise LabelConflictError(f"undo: {annotator} has no label to undo.")
+            answer_id, key, choice, consumed = row
+            if consumed:
+                first_real = c.execute(
+                    "SELECT MIN(id) FROM answers WHERE key = ? AND label IS NOT NULL", (key,)
+                ).fetchone()[0]
+                if first_real is None:  # every answer was a skip: training closed the pair
+                    raise LabelConflictError(
+                        f"undo: {annotator}'s last answer, a skip of pair {key}, closed the pair "
+                        "(training took it as skipped and never trains on it), so it cannot be "
+                        "undone."
+                    )
+                if first_real == answer_id:
+                    raise LabelConflictError(
+                        f"undo: {annotator}'s last answer ({choice} on pair {key}) has already "
+                        "been used to train the reward model and cannot be undone."
+                    )
+            c.execute("DELETE FROM answers WHERE id = ?", (answer_id,))
+            c.execute("INSERT OR REPLACE INTO assignments VALUES (?, ?, ?)", (key, annotator, now))
+        return {"key": key, "choice": choice}
 
     @staticmethod
     def _use_nonce(c: sqlite3.Connection, nonce: str, now: float) -> None:
+        c.execute("DELETE FROM nonces WHERE time < ?", (now - NONCE_TTL_S,))
         try:
             c.execute("INSERT INTO nonces VALUES (?, ?)", (nonce, now))
         except sqlite3.IntegrityError:
@@ -409,7 +483,8 @@ class LabelQueue:
         Returns:
             ``round``, ``asked_round``, ``labelled_round`` (pairs of the latest round with an
             answer), ``asked_total``, ``labelled_total``, ``waiting`` (ready pairs without an
-            answer), ``by_annotator`` (answers per annotator), ``agreement`` (see
+            answer), ``failed`` (pairs whose clips could not be rendered), ``by_annotator``
+            (answers per annotator), ``agreement`` (see
             :func:`~pbrl_gym.human.annotators.agreement`) and, with ``annotator``, ``mine``.
         """
         rows = self._query(
@@ -425,6 +500,7 @@ class LabelQueue:
             "asked_total": len(rows),
             "labelled_total": sum(r[1] > 0 for r in rows),
             "waiting": sum(r[1] == 0 and r[2] == "ready" for r in rows),
+            "failed": sum(r[2] == "failed" for r in rows),
             "by_annotator": counts_by_annotator(answers),
             "agreement": agreement(answers),
         }

@@ -24,7 +24,10 @@ from typing import Any
 from pbrl_gym.errors import ConfigError
 from pbrl_gym.human.queue import LabelQueue
 
-__all__ = ["LabelServer", "is_loopback"]
+__all__ = ["LabelServer", "is_loopback", "network_address"]
+
+_WILDCARD = {"0.0.0.0": "127.0.0.1", "::": "::1"}
+"""Hosts that bind every interface -> the address this machine opens them on."""
 
 
 def is_loopback(host: str) -> bool:
@@ -35,6 +38,30 @@ def is_loopback(host: str) -> bool:
         return ipaddress.ip_address(host).is_loopback
     except ValueError:
         return False
+
+
+def network_address(ipv6: bool = False) -> str | None:
+    """This machine's address on its network (the source address of a UDP socket connected
+    towards a public address; nothing is sent), else its host name; None when it has neither
+    (no route and no name)."""
+    family = socket.AF_INET6 if ipv6 else socket.AF_INET
+    target = ("2001:4860:4860::8888", 80) if ipv6 else ("8.8.8.8", 80)
+    try:
+        with socket.socket(family, socket.SOCK_DGRAM) as s:
+            s.connect(target)
+            address = s.getsockname()[0]
+        if not is_loopback(address):
+            return address
+    except OSError:
+        pass
+    name = socket.gethostname()
+    return name if name and name != "localhost" else None
+
+
+def _http_url(host: str, port: int, token: str) -> str:
+    if ":" in host and not host.startswith("["):  # an IPv6 literal
+        host = f"[{host}]"
+    return f"http://{host}:{port}/?token={token}"
 
 
 class LabelServer:
@@ -82,14 +109,25 @@ class LabelServer:
 
     @property
     def url(self) -> str:
-        """Address to open, token included."""
-        shown = "127.0.0.1" if self.host in ("0.0.0.0", "::") else self.host
-        return f"http://{shown}:{self.port}/?token={self.token}"
+        """Address to open on this machine, token included (IPv6 literals in brackets)."""
+        return _http_url(_WILDCARD.get(self.host, self.host), self.port, self.token)
+
+    @property
+    def network_url(self) -> str | None:
+        """For a host that binds every interface (``0.0.0.0``, ``::``), the address to open on
+        another device of the network (e.g. a phone), token included; None otherwise or when
+        this machine has no network address."""
+        if self.host not in _WILDCARD:
+            return None
+        address = network_address(ipv6=self.host == "::")
+        return None if address is None else _http_url(address, self.port, self.token)
 
     def start(self) -> LabelServer:
         """Bind and serve in a daemon thread; returns ``self`` once requests are accepted."""
-        import uvicorn
+        from pbrl_gym.human._deps import web_module
 
+        uvicorn = web_module("uvicorn", "the labelling page")
+        web_module("fastapi", "the labelling page")
         from pbrl_gym.human.server import create_app
 
         app = create_app(self.queue, self.clips_dir, self.token, self.max_body, self.status)

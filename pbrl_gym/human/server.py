@@ -1,8 +1,9 @@
 """HTTP routes of the labelling page (FastAPI); the logic they call lives in :mod:`.queue`.
 
 Every route but the static files needs the server's token (``?token=`` on the first visit, then
-an HttpOnly cookie, or an ``X-Token`` header). Request bodies are typed models; a bad request
-gets a 4xx JSON ``{"error": message}`` and never changes the queue.
+an HttpOnly cookie, or an ``X-Token`` header); a request without it gets 401 before its body is
+read. Request bodies are typed models; a bad request gets a 4xx JSON ``{"error": message}`` and
+never changes the queue.
 
 Example:
     >>> import tempfile, os
@@ -95,9 +96,18 @@ def create_app(
     clips = Path(clips_dir)
     shared = status if status is not None else {}
     app = FastAPI(title="pbrl-gym labelling", docs_url=None, redoc_url=None, openapi_url=None)
+    no_token = "missing or wrong token; open the URL with ?token=... that pbrl-gym printed"
+
+    def has_token(request: Request) -> bool:
+        given = request.headers.get("x-token") or request.cookies.get(cookie) or ""
+        return secrets.compare_digest(given.encode(), token.encode())
 
     @app.middleware("http")
     async def limit_body(request: Request, call_next: Any) -> Response:
+        # The token first: without it, nothing of the request (its body included) is looked at.
+        path = request.url.path
+        if path.startswith(("/api/", "/clips/")) and not has_token(request):
+            return _error(401, f"{path}: {no_token}")
         if request.method in ("POST", "PUT", "PATCH"):
             length = request.headers.get("content-length")
             if length is None:
@@ -112,6 +122,12 @@ def create_app(
     async def invalid(request: Request, exc: RequestValidationError) -> JSONResponse:
         parts = []
         for e in exc.errors():
+            if e.get("type") == "json_invalid":  # its loc is a character position, not a field
+                at = next((x for x in e.get("loc", ()) if isinstance(x, int)), None)
+                reason = (e.get("ctx") or {}).get("error")
+                parts.append(f"body: invalid JSON{'' if at is None else f' at character {at}'}"
+                             f"{f' ({reason})' if reason else ''}")  # fmt: skip
+                continue
             where = ".".join(str(x) for x in e.get("loc", ()) if x != "body")
             parts.append(f"{where or 'body'}: {e.get('msg')}")
         return _error(422, f"invalid request to {request.url.path}: " + "; ".join(parts))
@@ -133,11 +149,8 @@ def create_app(
         return _error(400, str(exc))
 
     def authorised(request: Request) -> None:
-        given = request.headers.get("x-token") or request.cookies.get(cookie) or ""
-        if not secrets.compare_digest(given.encode(), token.encode()):
-            raise StarletteHTTPException(
-                401, "missing or wrong token; open the URL with ?token=... that pbrl-gym printed"
-            )
+        if not has_token(request):
+            raise StarletteHTTPException(401, no_token)
 
     auth = [Depends(authorised)]
 

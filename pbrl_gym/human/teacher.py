@@ -6,7 +6,12 @@ each feedback round, renders the queried pairs into clips in a background thread
 and waits for answers: until every pair of the round has one, or ``timeout_s`` has passed (then
 training goes on with what it has; the rest stay queued and are trained on at a later round).
 ``timeout_s=0`` is the asynchronous mode: training never waits, answers that came in since the
-last round are trained on at each round.
+last round are trained on at each round. Once the label budget is spent, the session takes the
+answers that still come in at each round that falls due (:meth:`WebTeacher.flush`).
+
+A queue belongs to one training run: the session's run id
+(:attr:`~pbrl_gym.session.PreferenceSession.run_id`) is recorded in it, and an env of another
+run (a new env on a used folder) is refused.
 
 Example:
     >>> import gymnasium as gym, tempfile, os
@@ -24,6 +29,8 @@ Example:
     True
     >>> teacher.queue.progress()["asked_total"]
     2
+    >>> teacher.flush()  # nobody answered: no label to give the session
+    0
     >>> teacher.close()
 """
 
@@ -133,7 +140,9 @@ class WebTeacher:
 
     Args:
         folder: Where the queue (``web_queue.sqlite``) and clips (``clips/``) are kept; a run
-            folder. Reopening a folder resumes its queue.
+            folder. Reopening a folder resumes its queue, for the run it belongs to: an env
+            attached to it must be that run's (loaded from its checkpoint before its first
+            round); a new run needs a new folder.
         config: Page and waiting options.
         render_env: Factory of a ``render_mode="rgb_array"`` twin of the training env, for
             state replay; default: the training env's spec remade with that render mode.
@@ -170,6 +179,9 @@ class WebTeacher:
         if not is_loopback(self.config.host):
             self._say(f"labelling page open beyond this machine on {self.config.host}")
         self._say(f"labelling page: {self.server.url}")
+        network_url = self.server.network_url
+        if network_url is not None:
+            self._say(f"labelling page from another device: {network_url}")
         self.recorder: StepRecorder | None = None
         self.stop_waiting: Callable[[], bool] | None = None
         """Checked while a round waits: True ends the wait as the timeout does (the answers so
@@ -179,10 +191,12 @@ class WebTeacher:
         """Per pair of the last :meth:`label` batch, ``web:<annotator>`` (``web`` when
         unanswered): the names the session stores with the labels."""
         self._session: Any = None
+        self._other_run: str | None = None  # why the attached session may not use the queue
         self._rng = np.random.default_rng(self.config.seed)
         self._round = self.queue.progress()["round"]
         self._jobs: SimpleQueue = SimpleQueue()
         self._rendering = 0
+        self._sent: set[str] = set()  # keys given to the render thread
         self._render_lock = threading.Lock()
         self._worker: threading.Thread | None = None
         self.wait_s = 0.0
@@ -200,6 +214,12 @@ class WebTeacher:
         """The page's address, token included."""
         return self.server.url
 
+    @property
+    def session(self) -> Any:
+        """The :class:`~pbrl_gym.session.PreferenceSession` it labels for (None before
+        :meth:`attach`)."""
+        return self._session
+
     # ------------------------------------------------------------------ wiring
     def attach(self, env: gym.Env) -> None:
         """Record ``env``'s steps for replay and label its queries (a PreferenceEnv calls this
@@ -210,6 +230,7 @@ class WebTeacher:
                 f"WebTeacher.attach: expected a pbrl_gym.PreferenceEnv; got {type(env).__name__}. "
                 "Vector envs are not supported by the web teacher."
             )
+        self._check_payloads(session)
         render_env = self.render_env or _spec_factory(env.env, self.config.frame_size)
         adapter = state_adapter(env.env, render_env)
         cap = self.config.recorder_capacity or session.segments.stream_capacity
@@ -218,20 +239,73 @@ class WebTeacher:
         env.step_hook = self.recorder.record
         self.after_load()
 
+    def _check_payloads(self, session: Any) -> None:
+        """Refuse a queue whose pairs are of segments another env recorded (other features or
+        another segment length): no state of this env can ever resume that run."""
+        data = self.queue.last_payload()
+        if data is None:
+            return
+        arrays = decode_payload(data)
+        obs, act = arrays["obs0"], arrays["act0"]
+        theirs = (obs.shape[1], obs.shape[2], act.shape[2])
+        ours = (session.segment_length, session.encoder.obs_dim, session.encoder.act_dim)
+        if theirs != ours:
+            raise ConfigError(
+                f"WebTeacher.attach: the queue in {self.folder} holds pairs of segments of "
+                f"{theirs[0]} steps with {theirs[1]} observation and {theirs[2]} action "
+                f"features, from another env; this env's segments have {ours[0]} steps, "
+                f"{ours[1]} and {ours[2]}. A queue serves one run: give this env a WebTeacher "
+                "on a new folder."
+            )
+
     def after_load(self) -> None:
         """Align with the session's state (called on attach, and by the env after it loads a
         state): its steps recorded so far have no states to render, so queries draw only
         later segments; answers the queue gave training that the session does not hold
-        (taken after the checkpoint it came from) go back to the queue."""
+        (taken after the checkpoint it came from) go back to the queue. That is done only for
+        the run the queue belongs to (the same :attr:`run_id`); the session of another run is
+        told so here, and refused at its first round unless it loads that run's state first."""
         session = self._session
         if session is None:
             return
         session.segments.floor = session.segments.total_steps
+        self._other_run = self._claim(session)
+        if self._other_run is not None:
+            self._say(f"web teacher: {self._other_run}")
+            return
         held = session.pairs().ids if session.num_feedback else np.zeros(0, np.int64)
         back = self.queue.reconcile(set(held.tolist()))
         if back:
-            self._say(f"web teacher: {back} answers taken after the last checkpoint are queued "
-                      "again for training")  # fmt: skip
+            self._say(f"web teacher: {back} answers taken after the checkpoint this run resumed "
+                      "from are queued again for training")  # fmt: skip
+        left = [(k, p) for k, p in self.queue.pending_render() if k not in self._sent]
+        if left:  # queued by this run before it stopped, or whose render failed
+            self._say(f"web teacher: rendering {len(left)} queued pairs that have no clips yet")
+            self._render([k for k, _ in left], [decode_payload(p) for _, p in left])
+
+    def _claim(self, session: Any) -> str | None:
+        """Record ``session``'s run as the queue's, where it may be; else say why not."""
+        owner, run_id = self.queue.run_id, session.run_id
+        if owner == run_id:
+            return None
+        pairs = self.queue.num_pairs()
+        # An empty queue is free; one written before run ids were recorded goes to a session
+        # that resumes a run (it has asked labels), as it did before.
+        if pairs == 0 or (owner is None and session.num_queries > 0):
+            self.queue.set_run_id(run_id)
+            return None
+        answers = len(self.queue.answers())
+        return (
+            f"the queue in {self.folder} belongs to another training run: it holds {pairs} "
+            f"pairs and {answers} answers of it, which this env must not train on. Give this "
+            "env a WebTeacher on a new folder; to resume that run, load its checkpoint into "
+            "this env (env.load_state_dict or env.load; pbrl-gym train --resume DIR) before "
+            "its first feedback round."
+        )
+
+    def _check_run(self, who: str) -> None:
+        if self._other_run is not None:
+            raise ConfigError(f"WebTeacher.{who}: {self._other_run}")
 
     def _start_worker(self) -> None:
         if self._worker is None:
@@ -251,7 +325,11 @@ class WebTeacher:
                 render_pair(adapter, payload, self.clips_dir, key, self.config.fps)
                 self.queue.set_ready(key)
             except Exception as exc:  # noqa: BLE001 - report and keep serving other pairs
-                self._say(f"web teacher: could not render pair {key}: {exc!r}")
+                # Marked failed, so that no round waits for an answer it can never get.
+                self.queue.set_failed(key, repr(exc))
+                self.shared["render_error"] = f"could not render pair {key[:8]}: {exc}"
+                self._say(f"web teacher: could not render pair {key}: {exc!r}; it is never "
+                          "shown, and no round waits for it")  # fmt: skip
             finally:
                 self.render_s += time.perf_counter() - t0
                 with self._render_lock:
@@ -271,17 +349,17 @@ class WebTeacher:
     def label(self, batch: PairBatch) -> np.ndarray:
         """Queue ``batch`` for people and return the answers that came in (NaN for the rest).
 
-        Answers to earlier rounds' pairs that arrived since are committed to the session first.
+        Answers to earlier rounds' pairs that arrived since are committed to the session first
+        (:meth:`flush`). A round waits for the pairs whose clips are rendered; a pair whose
+        render failed is left out of the wait.
 
         Returns:
             ``(n,)`` labels in {0.0, 0.5, 1.0} or NaN.
+
+        Raises:
+            ConfigError: Not attached, or the queue belongs to another run.
         """
-        if self.recorder is None:
-            raise ConfigError(
-                "WebTeacher.label: the teacher is not attached to an env; pass it as "
-                "PreferenceEnv(..., teacher=teacher) or call teacher.attach(env)."
-            )
-        self._commit_late()
+        self._commit_late("label")
         self._round += 1
         keys = self._enqueue(batch)
         cfg = self.config
@@ -293,7 +371,13 @@ class WebTeacher:
             deadline = None if cfg.timeout_s is None else time.monotonic() + cfg.timeout_s
             while True:
                 answers = self.queue.answered(keys)
-                if len(answers) == len(keys):
+                failed = self.queue.failed(keys)
+                if len(answers.keys() | failed) >= len(keys):
+                    if failed:
+                        self._say(
+                            f"round {self._round}: {len(failed)} of {len(keys)} pairs could not "
+                            "be rendered; training goes on without them"
+                        )
                     break
                 if deadline is not None and time.monotonic() >= deadline:
                     self._say(
@@ -332,33 +416,60 @@ class WebTeacher:
                 start = int(getattr(sub, f"segment_ids{side}")[0])
                 arrays[f"states{side}"] = rec.states(start, real)
             payloads.append(arrays)
-            infos.append({"steps": t, "fps": self.config.fps})
+            infos.append({"steps": t, "fps": self.config.fps,
+                          "frame_size": self.config.frame_size})  # fmt: skip
         overlap = self._rng.random(len(batch)) < self.config.overlap
         keys = self.queue.add_pairs(
             self._round, [encode_payload(p) for p in payloads], infos, overlap.tolist()
         )
+        self._render(keys, payloads)
+        return keys
+
+    def _render(self, keys: list[str], payloads: list[dict[str, np.ndarray]]) -> None:
+        """Have the render thread write the clips of these pairs."""
         self._start_worker()
         with self._render_lock:
             self._rendering += len(keys)
+        self._sent.update(keys)
         for key, p in zip(keys, payloads, strict=True):
             self._jobs.put((key, p))
-        return keys
 
-    def _commit_late(self) -> None:
-        """Give the session the answers to earlier rounds' pairs that came in since (each
-        under its annotator's name)."""
+    def flush(self) -> int:
+        """Give the attached session the answers that came in since their round was asked
+        (each under its annotator's name), and return how many labels it stored (skips are
+        recorded, never stored).
+
+        :meth:`label` does it at each round; once the label budget is spent the session calls
+        it at each round that falls due and trains on what it stored
+        (:meth:`~pbrl_gym.session.PreferenceSession.flush_teacher`), and ``pbrl-gym train``
+        before its final checkpoint. Call it before saving an env's state yourself to keep the
+        latest answers (then ``env.train_reward()`` trains on them). Answers it does not take
+        stay in the queue for the next call, or for a run resumed from that state.
+
+        Raises:
+            ConfigError: Not attached, or the queue belongs to another run.
+        """
+        return self._commit_late("flush")
+
+    def _commit_late(self, who: str) -> int:
+        if self._session is None or self.recorder is None:
+            raise ConfigError(
+                f"WebTeacher.{who}: the teacher is not attached to an env; pass it as "
+                "PreferenceEnv(..., teacher=teacher) or call teacher.attach(env)."
+            )
+        self._check_run(who)
         late = list(self.queue.answered())
-        if not late or self._session is None:
-            return
+        if not late:
+            return 0
         payloads = [decode_payload(self.queue.payload(k)) for k in late]
         batch = batch_from_payloads(payloads, self._session.source)
         taken = self.queue.take_answers({k: int(i) for k, i in zip(late, batch.ids, strict=True)})
         rows = [i for i, k in enumerate(late) if k in taken and not math.isnan(taken[k][0])]
         if not rows:
-            return
+            return 0
         sub = batch.select(np.asarray(rows))
         keys = [late[i] for i in rows]
-        self._session.give_feedback(
+        return self._session.give_feedback(
             sub, [taken[k][0] for k in keys], teacher=[f"web:{taken[k][1]}" for k in keys]
         )
 

@@ -19,6 +19,7 @@ import os
 import numpy as np
 
 from pbrl_gym.errors import ConfigError
+from pbrl_gym.human._deps import web_module
 
 __all__ = ["encode_mp4", "decode_frames"]
 
@@ -40,7 +41,7 @@ def encode_mp4(frames: np.ndarray, path: str | os.PathLike[str], fps: float = 20
     Raises:
         ConfigError: If ``frames`` is not a non-empty ``(T, H, W, 3)`` uint8 array or ``fps <= 0``.
     """
-    import av
+    av = web_module("av", "encode_mp4 (the labelling page's clips)")
 
     frames = np.asarray(frames)
     if frames.ndim != 4 or frames.shape[-1] != 3 or frames.dtype != np.uint8 or not len(frames):
@@ -76,7 +77,7 @@ def encode_mp4(frames: np.ndarray, path: str | os.PathLike[str], fps: float = 20
 
 def decode_frames(path: str | os.PathLike[str]) -> np.ndarray:
     """Read an encoded clip back as ``(T, H, W, 3)`` uint8 frames (for checks and tests)."""
-    import av
+    av = web_module("av", "decode_frames")
 
     with av.open(os.fspath(path)) as container:
         return np.stack([f.to_ndarray(format="rgb24") for f in container.decode(video=0)])

@@ -176,3 +176,45 @@ def test_killing_the_server_mid_round_loses_nothing_acknowledged(tmp_path, brows
     assert {r["key"]: r["choice"] for r in queue.answers()} == acked
     assert queue.unanswered() == 1
     queue.close()
+
+
+def test_enter_in_the_name_field_starts_and_the_keys_answer(tmp_path, browser):
+    teacher = queued_run(tmp_path, pairs=2)
+    context = browser.new_context()
+    page = context.new_page()
+    page.goto(teacher.url)
+    page.fill("#annotator", "ana")
+    page.press("#annotator", "Enter")  # no click on Start
+    page.wait_for_selector("#btn-left:enabled", timeout=20_000)
+    k = _pair_key(page)
+    _act(page, lambda: page.keyboard.press("ArrowLeft"), "Saved: left")
+    assert {r["key"]: r["choice"] for r in teacher.queue.answers()} == {k: "left"}
+    context.close()
+    teacher.close()
+
+
+def test_a_saved_answer_stays_saved_when_the_next_pair_cannot_be_fetched(tmp_path, browser):
+    teacher = queued_run(tmp_path, pairs=3)
+    context = browser.new_context()
+    page = _open(context, teacher.url, "ana")
+    first = _pair_key(page)
+    page.route("**/api/next*", lambda route: route.abort())  # the server went away, say
+    _act(page, lambda: page.keyboard.press("ArrowLeft"), "Saved: left.")
+    page.wait_for_function("() => document.getElementById('status').textContent"
+                           ".includes('Could not fetch the next pair')")  # fmt: skip
+    assert page.inner_text("#status").startswith("Saved: left. Could not fetch the next pair")
+    assert [(r["key"], r["choice"]) for r in teacher.queue.answers()] == [(first, "left")]
+    page.unroute("**/api/next*")  # back: the page fetches the next pair by itself
+    second = _pair_key(page)
+    assert second != first and page.inner_text("#status") == "Saved: left."
+    page.route("**/api/next*", lambda route: route.abort())
+    _act(page, lambda: page.keyboard.press("ArrowRight"), "Saved: right.")
+    _act(page, lambda: page.keyboard.press("u"), "Undone: your right")
+    page.wait_for_function("() => document.getElementById('status').textContent"
+                           ".includes('Could not fetch the next pair')")  # fmt: skip
+    assert "Not undone" not in page.inner_text("#status")
+    assert [(r["key"], r["choice"]) for r in teacher.queue.answers()] == [(first, "left")]
+    page.unroute("**/api/next*")
+    assert _pair_key(page) == second  # the undone pair comes back
+    context.close()
+    teacher.close()

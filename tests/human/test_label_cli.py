@@ -97,3 +97,65 @@ def test_web_teacher_needs_a_learned_reward(tmp_path, capsys):
             "--eval-episodes", "1", "--no-progress", "--no-rerun"]  # fmt: skip
     assert main(args) == 2
     assert "--teacher web: --algo sac-true trains on the true reward" in capsys.readouterr().err
+
+
+def _label_while_serving(run_dir, argv_extra=()):
+    """Run ``pbrl-gym label RUN_DIR --until-done`` while ana answers every pair it serves."""
+    import threading
+    import time
+
+    result = {}
+    server = threading.Thread(target=lambda: result.update(
+        rc=main(["label", str(run_dir), "--until-done", *argv_extra])))  # fmt: skip
+    server.start()
+    queue = LabelQueue(run_dir / QUEUE_FILE)
+    deadline = time.monotonic() + 120
+    while server.is_alive() and time.monotonic() < deadline:
+        pair = queue.next_pair("ana")
+        if pair is not None:
+            queue.submit(pair["key"], "ana", "left", nonce=f"nonce-{time.time_ns()}")
+        time.sleep(0.05)
+    server.join(timeout=10)
+    queue.close()
+    assert not server.is_alive()
+    return result["rc"]
+
+
+def _unrendered_pair(run_dir, info):
+    """Queue one more pair of the run, as a run killed before its clips were written leaves it."""
+    queue = LabelQueue(run_dir / QUEUE_FILE)
+    [key] = queue.add_pairs(2, [queue.last_payload()], [info])
+    queue.close()
+    return key
+
+
+def test_label_in_a_folder_without_config_json_serves_the_pairs_that_have_clips(tmp_path, capsys):
+    from _labelling import queued_run
+
+    queued_run(tmp_path, pairs=2).close()  # a folder written by WebTeacher from Python
+    key = _unrendered_pair(tmp_path, {"steps": 20, "fps": 20.0})
+    assert _label_while_serving(tmp_path) == 0
+    err = capsys.readouterr().err
+    assert "1 queued pairs have no clips yet, and rendering them needs the run's env" in err
+    assert "config.json does not exist (a folder written by WebTeacher" in err
+    queue = LabelQueue(tmp_path / QUEUE_FILE)
+    answered = {r["key"] for r in queue.answers()}
+    assert len(answered) == 2 and key not in answered  # the two with clips were served
+    assert [k for k, _ in queue.pending_render()] == [key]  # still waiting for its clips
+    queue.close()
+
+
+def test_label_renders_a_left_pair_at_its_own_frame_rate_and_size(tmp_path):
+    import av
+    from _labelling import queued_run
+
+    queued_run(tmp_path, pairs=1).close()
+    (tmp_path / "config.json").write_text('{"env_spec": {"env_id": "HalfCheetah-v5"}}')
+    key = _unrendered_pair(tmp_path, {"steps": 20, "fps": 10.0, "frame_size": 64})
+    assert _label_while_serving(tmp_path) == 0
+    with av.open(str(tmp_path / CLIPS_DIR / f"{key}_0.mp4")) as clip:
+        video = clip.streams.video[0]
+        assert (video.average_rate, video.width, video.height) == (10, 64, 64)
+    queue = LabelQueue(tmp_path / QUEUE_FILE)
+    assert key in {r["key"] for r in queue.answers()}
+    queue.close()

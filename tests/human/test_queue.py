@@ -4,7 +4,7 @@ import math
 
 import pytest
 
-from pbrl_gym.errors import FeedbackError
+from pbrl_gym.errors import ConfigError, FeedbackError
 from pbrl_gym.human import LabelConflictError, LabelQueue, UnknownPairError
 
 
@@ -187,3 +187,70 @@ def test_another_kind_of_sqlite_file_is_refused_untouched(tmp_path):
     with sqlite3.connect(path) as c:
         tables = {r[0] for r in c.execute("SELECT name FROM sqlite_master WHERE type='table'")}
     assert tables == {"pairs"}
+
+
+def test_a_failed_render_is_never_shown_nor_waited_for_and_can_be_rendered_again(queue):
+    keys = queue.add_pairs(1, [b"x", b"y"], [{"steps": 5, "fps": 10.0}] * 2)
+    queue.set_failed(keys[0], "RuntimeError('no GL context')")
+    queue.set_ready(keys[1])
+    assert queue.failed() == {keys[0]} and queue.failed([keys[1]]) == set()
+    assert queue.next_pair("ana")["key"] == keys[1]  # the failed pair is never shown
+    assert queue.unanswered() == 1  # and nobody waits for its answer
+    p = queue.progress()
+    assert (p["failed"], p["waiting"]) == (1, 1)
+    assert queue.info(keys[0]) == {"steps": 5, "fps": 10.0,
+                                   "render_error": "RuntimeError('no GL context')"}  # fmt: skip
+    assert [k for k, _ in queue.pending_render()] == [keys[0]]  # `pbrl-gym label` retries it
+    queue.set_ready(keys[0])
+    assert queue.failed() == set() and queue.unanswered() == 2
+    with pytest.raises(UnknownPairError, match="no pair 'nope'"):
+        queue.set_failed("nope", "x")
+
+
+def test_undo_tells_a_taken_answer_from_a_skip_and_frees_answers_training_did_not_take(queue):
+    [k] = _ready(queue, 1, overlap=[True])  # two annotators wanted
+    queue.next_pair("ana")
+    queue.next_pair("bo")
+    queue.submit(k, "ana", "left", nonce="nonce-a1")
+    assert queue.take_answers({k: 7}) == {k: (0.0, "ana", "left")}
+    queue.submit(k, "bo", "right", nonce="nonce-b1")  # for agreement only: training took ana's
+    assert queue.undo("bo", nonce="nonce-b2") == {"key": k, "choice": "right"}
+    assert queue.next_pair("bo")["key"] == k  # bo may answer it again
+    with pytest.raises(LabelConflictError, match=r"^undo: ana's last answer \(left on pair "
+                       rf"{k}\) has already been used to train"):  # fmt: skip
+        queue.undo("ana", nonce="nonce-a2")
+    [k2] = _ready(queue, 1, round_=2)
+    queue.next_pair("cy")
+    queue.submit(k2, "cy", "skip", nonce="nonce-c1")
+    assert math.isnan(queue.take_answers({k2: 8})[k2][0])
+    with pytest.raises(LabelConflictError, match=rf"^undo: cy's last answer, a skip of pair {k2}, "
+                       "closed the pair"):  # fmt: skip
+        queue.undo("cy", nonce="nonce-c2")
+
+
+def test_a_queue_records_the_run_it_belongs_to(tmp_path):
+    q = LabelQueue(tmp_path / "q.sqlite")
+    assert q.run_id is None and q.num_pairs() == 0 and q.last_payload() is None
+    q.set_run_id("run-1")
+    q.add_pairs(1, [b"a", b"b"], [{}] * 2)
+    q.close()
+    q = LabelQueue(tmp_path / "q.sqlite")
+    assert q.run_id == "run-1" and q.num_pairs() == 2 and q.last_payload() == b"b"
+    with pytest.raises(ConfigError, match="expected a run id; got ''"):
+        q.set_run_id("")
+    q.close()
+
+
+def test_nonces_older_than_a_day_are_dropped(queue):
+    import sqlite3
+
+    [k] = _ready(queue, 2)[:1]
+    queue.next_pair("ana")
+    queue.submit(k, "ana", "left", nonce="nonce-old")
+    with sqlite3.connect(queue.path) as c:  # as if that request came two days ago
+        c.execute("UPDATE nonces SET time = time - 2 * 86400")
+    queue.undo("ana", nonce="nonce-new")
+    with sqlite3.connect(queue.path) as c:
+        assert [r[0] for r in c.execute("SELECT nonce FROM nonces")] == ["nonce-new"]
+    with pytest.raises(LabelConflictError, match="already received"):
+        queue.undo("ana", nonce="nonce-new")  # a recent one is still refused

@@ -155,3 +155,32 @@ def test_two_pages_on_one_host_keep_their_own_cookies(tmp_path):
         for server, _, q in servers:
             server.stop()
             q.close()
+
+
+@pytest.mark.parametrize(
+    ("path", "content"),
+    [
+        ("/api/label", b"{"),  # not JSON
+        ("/api/label", b'{"pair": 1, "probe": true}'),  # wrong fields
+        ("/api/undo", b"x" * 600),  # over max_body
+    ],
+)
+def test_a_request_without_the_token_gets_401_before_its_body_is_read(setup, path, content):
+    client, queue, _ = setup
+    anonymous = TestClient(client.app)
+    r = anonymous.post(path, content=content, headers={"Content-Type": "application/json"})
+    assert r.status_code == 401
+    assert r.json()["error"] == (f"{path}: missing or wrong token; open the URL with "
+                                 "?token=... that pbrl-gym printed")  # fmt: skip
+    assert anonymous.get("/clips/" + "0" * 32 + "/0").status_code == 401
+    assert queue.answers() == []
+
+
+def test_invalid_json_is_named_by_its_character_position(setup):
+    client, queue, _ = setup
+    r = client.post("/api/label", content=b'{"pair": ', headers={"Content-Type":
+                    "application/json"})  # fmt: skip
+    assert r.status_code == 422
+    error = r.json()["error"]
+    assert error.startswith("invalid request to /api/label: body: invalid JSON at character 9")
+    assert queue.answers() == []

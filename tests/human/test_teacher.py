@@ -12,7 +12,13 @@ import pytest
 
 from pbrl_gym import PreferenceEnv
 from pbrl_gym.errors import ConfigError
-from pbrl_gym.human import WebTeacher, WebTeacherConfig, export_labels, import_labels
+from pbrl_gym.human import (
+    LabelQueue,
+    WebTeacher,
+    WebTeacherConfig,
+    export_labels,
+    import_labels,
+)
 
 
 def _env(teacher, **kw):
@@ -207,4 +213,143 @@ def test_loading_a_state_into_an_env_with_a_web_teacher_aligns_the_queue(tmp_pat
     env.load_state_dict(checkpoint)  # back to before they were taken, teacher attached
     assert env.num_feedback == 0 and len(teacher.queue.answered()) == 3
     assert env.session.segments.num_valid_starts() == 0  # nothing it cannot replay
+    teacher.close()
+
+
+def test_the_docs_example_with_an_instant_annotator_trains_on_every_answer(tmp_path):
+    teacher = WebTeacher(tmp_path, WebTeacherConfig(timeout_s=0))
+    env = PreferenceEnv(gym.make("HalfCheetah-v5"), teacher=teacher, segment_length=20,
+                        feedback_every=200, queries_per_feedback=2, max_feedback=6,
+                        reward_updates=2, seed=0)  # fmt: skip
+    stop = threading.Event()
+    person = threading.Thread(target=_label_all, args=(teacher, "ana", "left", 6, stop))
+    person.start()
+    env.reset(seed=0)
+    for _ in range(600):
+        env.step(env.action_space.sample())
+    person.join(timeout=120)  # every pair answered as soon as its clips were there
+    assert not person.is_alive() and env.num_queries == 6
+    labelled = teacher.queue.progress()["labelled_total"]
+    assert labelled == 6
+    # The budget is spent: the next round that falls due asks nothing and trains on the rest.
+    updates = [env.step(env.action_space.sample())[-1].get("reward_update") for _ in range(200)]
+    assert updates[-1] is not None and updates[-1]["num_feedback"] == 6.0
+    assert env.num_feedback == labelled and env.num_queries == 6
+    assert teacher.queue.answered() == {}
+    teacher.close()
+
+
+def test_once_the_budget_is_spent_a_round_still_trains_on_late_answers(tmp_path):
+    teacher = WebTeacher(tmp_path, WebTeacherConfig(timeout_s=0))
+    env = _env(teacher, max_feedback=3)
+    _steps(env, 20)
+    assert env.request_feedback() is None and env.num_queries == 3  # the whole budget asked
+    assert teacher.wait_rendered(60)
+    _label_all(teacher, "ana", "right", 3, threading.Event())
+    info = env.request_feedback()  # asks no pair: takes ana's answers and trains on them
+    assert info is not None and info["num_feedback"] == 3.0 and env.num_queries == 3
+    assert set(env.preference_data().teachers) == {"web:ana"}
+    assert env.request_feedback() is None and teacher.flush() == 0  # nothing more came in
+    teacher.close()
+
+
+def test_closing_a_run_takes_its_last_answers_and_a_stopped_run_leaves_them_queued(tmp_path):
+    from agents.web_teacher import close_web_teacher
+
+    for folder, take in ((tmp_path / "done", True), (tmp_path / "stopped", False)):
+        teacher = WebTeacher(folder, WebTeacherConfig(timeout_s=0))
+        env = _env(teacher)
+        _steps(env, 20)
+        env.request_feedback()  # the last round: nobody there yet
+        assert teacher.wait_rendered(60)
+        _label_all(teacher, "ana", "left", 3, threading.Event())
+        out = close_web_teacher(teacher, take_answers=take)
+        assert out["web/answers"] == 3.0
+        queue = LabelQueue(folder / "web_queue.sqlite")
+        if take:  # trained on, before the final checkpoint is saved
+            assert env.num_feedback == 3 and env.session.last_train_info["num_feedback"] == 3.0
+            assert queue.answered() == {}
+        else:  # a resumed run takes them
+            assert env.num_feedback == 0 and len(queue.answered()) == 3
+        queue.close()
+
+
+def test_a_new_run_on_a_used_folder_is_refused_and_gets_none_of_its_answers(tmp_path):
+    teacher = WebTeacher(tmp_path, WebTeacherConfig(timeout_s=0))
+    env = _env(teacher, max_feedback=3)
+    _steps(env, 20)
+    env.request_feedback()
+    assert teacher.wait_rendered(60)
+    _label_all(teacher, "ana", "left", 3, threading.Event())
+    assert env.request_feedback()["num_feedback"] == 3.0
+    teacher.close()
+
+    said = []
+    again = WebTeacher(tmp_path, WebTeacherConfig(timeout_s=0), status=said.append)
+    fresh = _env(again, max_feedback=3)  # the same env, but a new run
+    assert any("belongs to another training run" in text for text in said)
+    _steps(fresh, 20)
+    with pytest.raises(ConfigError, match=r"WebTeacher.label: the queue in .* belongs to another "
+                       r"training run: it holds 3 pairs and 3 answers of it, which this env must "
+                       "not train on. Give this env a WebTeacher on a new folder"):  # fmt: skip
+        fresh.request_feedback()
+    assert fresh.num_feedback == 0 and again.queue.answered() == {}  # nothing given back
+    again.close()
+    # An env of other spaces is refused when the teacher is attached.
+    other = WebTeacher(tmp_path, WebTeacherConfig(timeout_s=0))
+    with pytest.raises(ConfigError, match=r"holds pairs of segments of 6 steps with 17 "
+                       r"observation and 6 action features, from another env; this env's "
+                       r"segments have 6 steps, 11 and 3\. A queue serves one run"):  # fmt: skip
+        PreferenceEnv(gym.make("Hopper-v5"), segment_length=6, teacher=other, seed=0)
+    other.close()
+
+
+def test_an_env_that_loads_the_runs_state_after_the_teacher_attached_resumes_the_run(tmp_path):
+    teacher = WebTeacher(tmp_path, WebTeacherConfig(timeout_s=0))
+    env = _env(teacher)
+    _steps(env, 20)
+    env.request_feedback()
+    checkpoint = env.state_dict()
+    assert teacher.wait_rendered(60)
+    _label_all(teacher, "ana", "right", 3, threading.Event())
+    env.request_feedback()  # takes ana's 3 answers; killed before the next checkpoint
+    teacher.close()
+    queue = LabelQueue(tmp_path / "web_queue.sqlite")  # and one pair it never rendered
+    [unrendered] = queue.add_pairs(3, [queue.last_payload()], [{"steps": 6, "fps": 20.0}])
+    queue.close()
+
+    again = WebTeacher(tmp_path, WebTeacherConfig(timeout_s=0))
+    resumed = _env(again)  # attached before its state is loaded: not yet the run
+    assert again.queue.answered() == {} and len(again.queue.pending_render()) == 1
+    resumed.load_state_dict(checkpoint)  # now it is: the answers it lacks come back
+    assert len(again.queue.answered()) == 3
+    assert again.wait_rendered(60) and again.queue.pending_render() == []  # its clips written
+    assert (tmp_path / "clips" / f"{unrendered}_1.mp4").is_file()
+    _steps(resumed, 20)
+    resumed.request_feedback()
+    assert resumed.num_feedback == 3 and set(resumed.preference_data().teachers) == {"web:ana"}
+    again.close()
+
+
+def test_a_failed_render_is_shown_as_such_and_a_round_never_waits_for_it(tmp_path):
+    def broken():
+        raise RuntimeError("no OpenGL context")
+
+    said = []
+    config = WebTeacherConfig(timeout_s=None, poll_s=0.05)  # waits as long as it takes
+    teacher = WebTeacher(tmp_path, config, render_env=broken, status=said.append)
+    env = _env(teacher)
+    _steps(env, 20)
+    result = {}
+    round_ = threading.Thread(target=lambda: result.update(info=env.request_feedback()),
+                              daemon=True)  # fmt: skip
+    round_.start()
+    round_.join(timeout=60)
+    assert not round_.is_alive(), "the round waits for pairs that can never be shown"
+    assert result["info"] is None and env.num_queries == 3
+    assert len(teacher.queue.failed()) == 3 and teacher.queue.unanswered() == 0
+    assert any("3 of 3 pairs could not be rendered" in text for text in said)
+    page = _api(teacher, "/api/next?annotator=ana")
+    assert page["pair"] is None and page["progress"]["failed"] == 3
+    assert "no OpenGL context" in page["training"]["render_error"]
     teacher.close()

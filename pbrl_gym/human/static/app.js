@@ -3,7 +3,7 @@
 const $ = (id) => document.getElementById(id);
 const left = $("left-video"), right = $("right-video");
 let annotator = localStorage.getItem("pbrl-annotator") || "";
-let pair = null, busy = false, pollTimer = null, undoAfter = false;
+let pair = null, busy = false, pollTimer = null, undoAfter = false, lastOk = "";
 
 function nonce() {
   if (window.crypto && crypto.randomUUID) return crypto.randomUUID();
@@ -13,6 +13,7 @@ function nonce() {
 
 function say(text, error = false) {
   const s = $("status"); s.textContent = text; s.className = error ? "error" : "";
+  if (!error) lastOk = text;
 }
 
 async function api(path, body) {
@@ -28,11 +29,15 @@ async function api(path, body) {
 function showProgress(p, training) {
   $("progress").textContent =
     `Round ${p.round}: ${p.labelled_round} / ${p.asked_round} labelled · ` +
-    `total ${p.labelled_total} / ${p.asked_total} · ${annotator}: ${p.mine ?? 0}`;
+    `total ${p.labelled_total} / ${p.asked_total} · ${annotator}: ${p.mine ?? 0}` +
+    (p.failed ? ` · ${p.failed} could not be rendered and are never shown` : "");
   const t = $("training");
+  const failure = training && training.render_error ? ` Last render error: ${training.render_error}.` : "";
   if (training && training.waiting) {
-    t.textContent = "Training is waiting for your labels."; t.className = "waiting";
-  } else { t.textContent = training && training.state ? training.state : ""; t.className = ""; }
+    t.textContent = "Training is waiting for your labels." + failure; t.className = "waiting";
+  } else {
+    t.textContent = (training && training.state ? training.state : "") + failure; t.className = "";
+  }
 }
 
 function setButtons(enabled) {
@@ -49,7 +54,7 @@ async function loadNext() {
     pair = null; setButtons(false); delete $("pair").dataset.key;
     left.removeAttribute("src"); right.removeAttribute("src"); left.load(); right.load();
     $("info").textContent = "No pair is waiting; this page checks again every 2 seconds.";
-    pollTimer = setTimeout(() => loadNext().catch((e) => say(e.message, true)), 2000);
+    pollTimer = setTimeout(() => nextAfter(lastOk), 2000);  // keeps the last confirmation
     return;
   }
   if (pair && pair.key === data.pair.key) return;
@@ -80,19 +85,40 @@ function sync() {
 left.addEventListener("timeupdate", sync);
 left.addEventListener("seeked", () => { right.currentTime = left.currentTime; });
 
+// Fetch the next pair once `done` (what the server confirmed) is shown. A failure to fetch never
+// takes the confirmation back: it is said beside it, and the fetch is tried again every 2 s.
+async function nextAfter(done, doneIsError = false, retried = false) {
+  try {
+    await loadNext();
+    if (retried) say(done, doneIsError);
+  } catch (e) {
+    say(`${done} Could not fetch the next pair (${e.message}); trying again in 2 seconds.`.trim(),
+      true);
+    clearTimeout(pollTimer);
+    pollTimer = setTimeout(() => nextAfter(done, doneIsError, true), 2000);
+  }
+}
+
 async function answer(choice) {
   if (busy || !pair) return;
   busy = true; setButtons(false); say("Saving…");
   delete $("pair").dataset.key;
   try {
-    const data = await api("/api/label", { pair: pair.key, choice, annotator, nonce: nonce() });
-    say(`Saved: ${choice}.`);
+    let data;
+    try {
+      data = await api("/api/label", { pair: pair.key, choice, annotator, nonce: nonce() });
+    } catch (e) {
+      say(`Not saved: ${e.message}`, true); setButtons(true);
+      if (/already labelled|being labelled|no pair/.test(e.message)) {
+        pair = null; await nextAfter(`Not saved: ${e.message}`, true);
+      }
+      return;
+    }
+    const done = `Saved: ${choice}.`;
+    say(done);
     showProgress(data.progress, null);
     pair = null;
-    await loadNext();
-  } catch (e) {
-    say(`Not saved: ${e.message}`, true); setButtons(true);
-    if (/already labelled|being labelled|no pair/.test(e.message)) { pair = null; await loadNext(); }
+    await nextAfter(done);
   } finally {
     busy = false;
     if (undoAfter) { undoAfter = false; undo(); }
@@ -104,11 +130,15 @@ async function undo() {
   busy = true; say("Undoing…");
   delete $("pair").dataset.key;
   try {
-    const data = await api("/api/undo", { annotator, nonce: nonce() });
-    say(`Undone: your ${data.undone.choice} on pair ${data.undone.key.slice(0, 8)}.`);
+    let data;
+    try {
+      data = await api("/api/undo", { annotator, nonce: nonce() });
+    } catch (e) { say(`Not undone: ${e.message}`, true); return; }
+    const done = `Undone: your ${data.undone.choice} on pair ${data.undone.key.slice(0, 8)}.`;
+    say(done);
     pair = null;
-    await loadNext();
-  } catch (e) { say(`Not undone: ${e.message}`, true); } finally { busy = false; }
+    await nextAfter(done);
+  } finally { busy = false; }
 }
 
 for (const b of document.querySelectorAll("#buttons button[data-choice]")) {
@@ -125,12 +155,14 @@ document.addEventListener("keydown", (ev) => {
 function start(name) {
   annotator = name; localStorage.setItem("pbrl-annotator", name);
   $("annotator").value = name; $("main").hidden = false;
-  loadNext().catch((e) => say(e.message, true));
+  nextAfter("");
 }
 $("who").addEventListener("submit", (ev) => {
   ev.preventDefault();
   const name = $("annotator").value.trim();
-  if (name) start(name);
+  if (!name) return;
+  start(name);
+  $("annotator").blur();  // Enter in the name field: the keys answer from now on
 });
 // The token came in the URL; the server keeps it in a cookie, so drop it from the address bar.
 if (location.search.includes("token=")) history.replaceState(null, "", location.pathname);

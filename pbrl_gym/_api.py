@@ -129,7 +129,11 @@ class PreferenceAPI:
 
     def state_dict(self) -> dict[str, Any]:
         """Everything needed to resume: reward model, pairs, recorded segments, counters, RNG
-        state."""
+        states (the env's and its teacher's).
+
+        Like ``torch.nn.Module.state_dict``, it holds references to the live tensors and
+        arrays, not copies: training after the call changes it. Write it (:meth:`save`) or
+        ``copy.deepcopy`` it to keep a snapshot."""
         return self.session.state_dict()
 
     def load_state_dict(self, state: dict[str, Any]) -> None:

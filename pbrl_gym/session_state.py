@@ -33,7 +33,8 @@ _NEEDED = ("reward_model", "pairs", "asked", "num_queries", "since_feedback", "r
 
 
 def session_state(session: PreferenceSession) -> dict[str, Any]:
-    """Reward model, labelled pairs, recorded segments, counters and RNG state."""
+    """Reward model, labelled pairs, recorded segments, counters and RNG states (the session's
+    and its teacher's)."""
     pairs = session.pairs()
     return {
         "spaces": str(session.signature),
@@ -46,7 +47,15 @@ def session_state(session: PreferenceSession) -> dict[str, Any]:
         "rng": session.rng.bit_generator.state,
         "terminal_rng": session._terminal_rng.bit_generator.state,
         "segments": session.segments.state_dict(),
+        "teacher_rng": _teacher_rng(session),
     }
+
+
+def _teacher_rng(session: PreferenceSession) -> dict[str, Any] | None:
+    """The bit-generator state of the teacher's ``rng`` (a scripted teacher's mistakes and
+    ties), so that a resumed run draws what the uninterrupted one would; None without one."""
+    rng = getattr(session.teacher, "rng", None)
+    return rng.bit_generator.state if isinstance(rng, np.random.Generator) else None
 
 
 def load_session_state(session: PreferenceSession, state: dict[str, Any]) -> None:
@@ -105,6 +114,13 @@ def load_session_state(session: PreferenceSession, state: dict[str, Any]) -> Non
     session._since_feedback = int(state["since_feedback"])
     session.rng.bit_generator.state = state["rng"]
     session._terminal_rng.bit_generator.state = state["terminal_rng"]
+    saved_rng, rng = state.get("teacher_rng"), getattr(session.teacher, "rng", None)
+    if (  # a state of another teacher type, or one saved before it was kept, leaves it alone
+        isinstance(saved_rng, dict)
+        and isinstance(rng, np.random.Generator)
+        and saved_rng.get("bit_generator") == type(rng.bit_generator).__name__
+    ):
+        rng.bit_generator.state = saved_rng
     saved = state.get("segments")
     if saved is None:  # a checkpoint written before segments were saved
         warnings.warn(

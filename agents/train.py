@@ -364,11 +364,11 @@ def train(
                       "again")  # fmt: skip
         raise
     summary.update(steps=float(agent.num_steps))
+    if web is not None:  # first: it trains on the answers that came in since the last round
+        summary.update(close_web_teacher(web))
     pref_env = getattr(agent, "pref_env", None)
     if pref_env is not None:
         summary.update(labels=float(pref_env.num_feedback), queries=float(pref_env.num_queries))
-    if web is not None:
-        summary.update(close_web_teacher(web))
     # peak resident memory of this process (of the last one when the run was resumed)
     summary.update(peak_rss_mb=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0)
     _save_checkpoint(agent, out, log)

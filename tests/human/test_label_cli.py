@@ -159,3 +159,24 @@ def test_label_renders_a_left_pair_at_its_own_frame_rate_and_size(tmp_path):
     queue = LabelQueue(tmp_path / QUEUE_FILE)
     assert key in {r["key"] for r in queue.answers()}
     queue.close()
+
+
+def test_answers_given_after_the_last_round_are_trained_on_and_counted(tmp_path, monkeypatch):
+    import agents.web_teacher as web
+
+    real_close = web.close_web_teacher
+
+    def answer_then_close(teacher, take_answers=True):  # ana answers once training has ended
+        assert teacher.wait_rendered(60)
+        while (pair := teacher.queue.next_pair("ana")) is not None:
+            teacher.queue.submit(pair["key"], "ana", "right", nonce=f"n-{pair['key']}")
+        return real_close(teacher, take_answers)
+
+    monkeypatch.setattr(web, "close_web_teacher", answer_then_close)
+    out = tmp_path / "run"
+    args = ["train", "--env", "HalfCheetah-v5", "--steps", "300", "--out", str(out),
+            "--teacher", "web", "--label-timeout", "0", "--no-rerun", *TINY]  # fmt: skip
+    assert main(args) == 0  # it got its labels, if only at the end
+    summary = json.loads((out / "eval.json").read_text())
+    assert summary["labels"] == 10.0 and summary["queries"] == 10.0
+    assert summary["web/answers"] == 10.0

@@ -263,13 +263,19 @@ class TrainSpec:
 
 
 def algo_of(spec: TrainSpec) -> Algo:
-    """The :class:`Algo` of ``spec.algo`` (a registered agent outside :data:`ALGOS` learns from
-    preferences with the default settings unless its config says ``learned_reward=False``)."""
+    """The :class:`Algo` of ``spec.algo``. A registered agent that is the discrete version of an
+    :data:`ALGOS` entry (``pebble-discrete`` of ``pebble``) has that entry's preference
+    settings; any other registered agent outside :data:`ALGOS` learns from preferences with the
+    default settings unless its config says ``learned_reward=False``."""
     if spec.algo in ALGOS:
         return ALGOS[spec.algo]
     if spec.algo not in registry.names():
         known = sorted(set(ALGOS) | set(registry.names()))
         raise ConfigError(f"Unknown algorithm {spec.algo!r}; expected one of {known}.")
+    parent = next((a for a in ALGOS.values() if a.discrete == spec.algo), None)
+    if parent is not None:  # the first entry: star before star-sac, sac-true before td3-true
+        return Algo(spec.algo, preference=parent.preference, fixed=parent.fixed,
+                    regularized=parent.regularized, own_queries=parent.own_queries)  # fmt: skip
     cls = registry.get(spec.algo)
     learned = getattr(cls.default_config(), "learned_reward", True)
     return Algo(spec.algo, preference={} if learned else None)

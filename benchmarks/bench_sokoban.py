@@ -68,12 +68,19 @@ from agents.discrete_agents import (
 )
 from agents.discrete_losses import QNets
 from agents.graph_q import GraphQConfig, TransitionGraph
+from agents.spec import TrainSpec, preference_config
 from pbrl_gym.envs.sokoban import solve as solve_room
 
 PARTS = ("speed", "graph", "learn", "overhead", "baseline", "report", "diagnose", "rooms")
 PARTS += ("supervised", "reward")
 EVAL_SEED = 100_000  # evaluation room i is the room of reset seed EVAL_SEED + i
 RESULTS = Path(__file__).resolve().parent / "results"
+
+
+def _margin(algo: str) -> float:
+    """The PMR margin ``pbrl-gym train --algo ALGO`` uses: PEBBLE's 0 for ``pebble-discrete``,
+    STAR's default for ``star-discrete``."""
+    return preference_config(TrainSpec(env="pbrl/Sokoban-Push-5x5-1-v0", algo=algo)).margin
 
 
 def _write(part: str, payload: dict[str, Any], table: list[str], echo: bool = True) -> None:
@@ -228,6 +235,7 @@ def _run(algo: str, env_id: str, labels: int, seed: int, args: argparse.Namespac
         env = pbrl_gym.PreferenceEnv(
             base, segment_length=args.segment_length, teacher=pbrl_gym.ScriptedTeacher(seed=seed),
             max_feedback=labels, reward_updates=args.reward_updates, seed=seed,
+            margin=_margin(algo),
         )  # fmt: skip
         agent = (STARDQN if algo == "star-discrete" else PEBBLEDQN)(env, cfg, seed=seed)
     episodes: list[tuple[int, float, float]] = []
@@ -376,7 +384,7 @@ def bench_overhead(args: argparse.Namespace) -> None:
         env = pbrl_gym.PreferenceEnv(
             gym.make("pbrl/Sokoban-Push-5x5-1-v0"), segment_length=args.segment_length,
             teacher=pbrl_gym.ScriptedTeacher(seed=0), max_feedback=labels,
-            reward_updates=args.reward_updates, seed=0,
+            reward_updates=args.reward_updates, seed=0, margin=_margin(algo),
         )  # fmt: skip
         agents[algo] = cls(env, cfg, seed=0)
     wall = dict.fromkeys(agents, 0.0)

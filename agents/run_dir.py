@@ -34,11 +34,11 @@ __all__ = [
 
 RUN_FILES = ("config.json", "checkpoint.pt", "checkpoint.json", "eval.json", "metrics.jsonl")
 """The files of a run (``train.rrd`` and its resumes' recordings aside)."""
-WEB_FILES = ("web_queue.sqlite", "clips")
-"""A ``--teacher web`` run's queue and clip folder (``pbrl_gym.human.teacher.QUEUE_FILE`` and
-``CLIPS_DIR``, named here so that train needs no web extra): ``--overwrite`` removes them while
-the queue holds no answer, so that a new run never trains on pairs queued for an earlier one,
-and refuses otherwise."""
+WEB_FILES = ("web_queue.sqlite", "web_queue.sqlite-wal", "web_queue.sqlite-shm", "clips")
+"""A ``--teacher web`` run's queue (with SQLite's journal files) and clip folder
+(``pbrl_gym.human.teacher.QUEUE_FILE`` and ``CLIPS_DIR``, named here so that train needs no web
+extra): ``--overwrite`` removes them while the queue holds no answer, so that a new run never
+trains on pairs queued for an earlier one, and refuses otherwise."""
 CHECKPOINT_MARK = "checkpoint.json"
 """Beside ``checkpoint.pt``: its step and the length of ``metrics.jsonl`` when it was saved."""
 

@@ -229,6 +229,12 @@ class LabelQueue:
         """Pairs ever queued."""
         return self._query("SELECT COUNT(*) FROM pairs")[0][0]
 
+    def num_asked_from(self, query: int) -> int:
+        """Pairs whose info records a ``query`` index (how many pairs the run had asked before
+        it) of at least ``query``: those a state with ``num_queries == query`` never asked."""
+        rows = self._query("SELECT info FROM pairs")
+        return sum(json.loads(r[0]).get("query", -1) >= query for r in rows)
+
     def last_payload(self) -> bytes | None:
         """The payload of the latest queued pair (None: the queue is empty)."""
         rows = self._query("SELECT payload FROM pairs ORDER BY seq DESC LIMIT 1")

@@ -166,7 +166,9 @@ class WebTeacher:
         self.queue = LabelQueue(self.folder / QUEUE_FILE, lease_s=self.config.lease_s)
         self.render_env = render_env
         self._say = status or (lambda text: print(text, file=sys.stderr))
-        self.shared: dict[str, Any] = {"waiting": False, "state": ""}
+        # Read by the page's server thread while training and the render thread write it: its
+        # keys are all set here, so that no write adds one while it is read.
+        self.shared: dict[str, Any] = {"waiting": False, "state": "", "render_error": ""}
         self.server = LabelServer(
             self.queue, self.clips_dir, self.config.host, self.config.port,
             max_body=self.config.max_body, status=self.shared,
@@ -262,7 +264,9 @@ class WebTeacher:
         """Align with the session's state (called on attach, and by the env after it loads a
         state): its steps recorded so far have no states to render, so queries draw only
         later segments; answers the queue gave training that the session does not hold
-        (taken after the checkpoint it came from) go back to the queue. That is done only for
+        (taken after the checkpoint it came from) go back to the queue, and the pairs asked
+        after that checkpoint count against the session's budget (``num_queries``: they were
+        shown, and their answers are trained on). That is done only for
         the run the queue belongs to (the same :attr:`run_id`); the session of another run is
         told so here, and refused at its first round unless it loads that run's state first."""
         session = self._session
@@ -278,6 +282,11 @@ class WebTeacher:
         if back:
             self._say(f"web teacher: {back} answers taken after the checkpoint this run resumed "
                       "from are queued again for training")  # fmt: skip
+        later = self.queue.num_asked_from(session.num_queries)
+        if later:  # shown already, and their answers are trained on: they spend the budget
+            session.num_queries += later
+            self._say(f"web teacher: {later} pairs asked after the checkpoint this run resumed "
+                      "from stay queued and count against its label budget")  # fmt: skip
         left = [(k, p) for k, p in self.queue.pending_render() if k not in self._sent]
         if left:  # queued by this run before it stopped, or whose render failed
             self._say(f"web teacher: rendering {len(left)} queued pairs that have no clips yet")
@@ -289,18 +298,26 @@ class WebTeacher:
         if owner == run_id:
             return None
         pairs = self.queue.num_pairs()
-        # An empty queue is free; one written before run ids were recorded goes to a session
-        # that resumes a run (it has asked labels), as it did before.
-        if pairs == 0 or (owner is None and session.num_queries > 0):
+        if pairs == 0:  # an empty queue is free
             self.queue.set_run_id(run_id)
             return None
+        if owner is None and session.num_queries > 0:
+            # A queue written before run ids were recorded goes to a session that resumes a run
+            # (it has asked labels), as it did before, and keeps no id: each resume from a
+            # checkpoint of that time gets an id of its own, and every one is served.
+            return None
         answers = len(self.queue.answers())
+        ids = (
+            "the queue was written before run ids were recorded, and this env has asked no pair"
+            if owner is None
+            else f"the queue's run id is {owner}; this env's is {run_id}"
+        )
         return (
             f"the queue in {self.folder} belongs to another training run: it holds {pairs} "
             f"pairs and {answers} answers of it, which this env must not train on. Give this "
             "env a WebTeacher on a new folder; to resume that run, load its checkpoint into "
             "this env (env.load_state_dict or env.load; pbrl-gym train --resume DIR) before "
-            "its first feedback round."
+            f"its first feedback round ({ids})."
         )
 
     def _check_run(self, who: str) -> None:
@@ -407,6 +424,7 @@ class WebTeacher:
     def _enqueue(self, batch: PairBatch) -> list[str]:
         rec = self.recorder
         t = batch.segment_length
+        asked = self._session.num_queries
         payloads, infos = [], []
         for i in range(len(batch)):
             sub = batch.select(np.array([i]))
@@ -416,8 +434,9 @@ class WebTeacher:
                 start = int(getattr(sub, f"segment_ids{side}")[0])
                 arrays[f"states{side}"] = rec.states(start, real)
             payloads.append(arrays)
-            infos.append({"steps": t, "fps": self.config.fps,
-                          "frame_size": self.config.frame_size})  # fmt: skip
+            # query: the pair's index among those the session asked (a resumed run's budget)
+            infos.append({"steps": t, "fps": self.config.fps, "frame_size": self.config.frame_size,
+                          "query": asked + i})  # fmt: skip
         overlap = self._rng.random(len(batch)) < self.config.overlap
         keys = self.queue.add_pairs(
             self._round, [encode_payload(p) for p in payloads], infos, overlap.tolist()

@@ -170,7 +170,8 @@ def test_answers_taken_after_the_checkpoint_come_back_when_the_run_resumes(tmp_p
     assert len(again.queue.answered()) == 3  # given back to the queue, not lost
     # no states were recorded for the steps before the resume: nothing of them is queried
     assert resumed.session.segments.num_valid_starts() == 0
-    assert resumed.request_feedback() is None and resumed.num_queries == 3  # no budget spent
+    assert resumed.num_queries == 6  # the 3 pairs asked after the checkpoint count too
+    assert resumed.request_feedback() is None and resumed.num_queries == 6  # no budget spent
     resumed.reset(seed=1)
     for _ in range(20):
         resumed.step(resumed.action_space.sample())
@@ -289,10 +290,13 @@ def test_a_new_run_on_a_used_folder_is_refused_and_gets_none_of_its_answers(tmp_
     fresh = _env(again, max_feedback=3)  # the same env, but a new run
     assert any("belongs to another training run" in text for text in said)
     _steps(fresh, 20)
-    with pytest.raises(ConfigError, match=r"WebTeacher.label: the queue in .* belongs to another "
-                       r"training run: it holds 3 pairs and 3 answers of it, which this env must "
-                       "not train on. Give this env a WebTeacher on a new folder"):  # fmt: skip
+    refused = (r"WebTeacher.label: the queue in .* belongs to another training run: it holds "
+               r"3 pairs and 3 answers of it, which this env must not train on. Give this env a "
+               "WebTeacher on a new folder")  # fmt: skip
+    with pytest.raises(ConfigError, match=refused) as err:
         fresh.request_feedback()
+    assert (f"(the queue's run id is {env.session.run_id}; this env's is "
+            f"{fresh.session.run_id})") in str(err.value)  # fmt: skip
     assert fresh.num_feedback == 0 and again.queue.answered() == {}  # nothing given back
     again.close()
     # An env of other spaces is refused when the teacher is attached.
@@ -338,6 +342,7 @@ def test_a_failed_render_is_shown_as_such_and_a_round_never_waits_for_it(tmp_pat
     said = []
     config = WebTeacherConfig(timeout_s=None, poll_s=0.05)  # waits as long as it takes
     teacher = WebTeacher(tmp_path, config, render_env=broken, status=said.append)
+    keys_before = set(teacher.shared)
     env = _env(teacher)
     _steps(env, 20)
     result = {}
@@ -349,7 +354,78 @@ def test_a_failed_render_is_shown_as_such_and_a_round_never_waits_for_it(tmp_pat
     assert result["info"] is None and env.num_queries == 3
     assert len(teacher.queue.failed()) == 3 and teacher.queue.unanswered() == 0
     assert any("3 of 3 pairs could not be rendered" in text for text in said)
+    # the page's server thread reads the status while the render thread writes it: a failed
+    # render changes a value, never the set of keys (a dict must not grow while it is read)
+    assert set(teacher.shared) == keys_before
     page = _api(teacher, "/api/next?annotator=ana")
     assert page["pair"] is None and page["progress"]["failed"] == 3
     assert "no OpenGL context" in page["training"]["render_error"]
     teacher.close()
+
+
+def _answer_every_shown_pair(queue, annotator, choice):
+    while (pair := queue.next_pair(annotator)) is not None:
+        queue.submit(pair["key"], annotator, choice, nonce=uuid.uuid4().hex)
+
+
+def test_pairs_asked_after_the_checkpoint_count_against_the_resumed_runs_budget(tmp_path):
+    teacher = WebTeacher(tmp_path, WebTeacherConfig(timeout_s=0))
+    env = _env(teacher, max_feedback=6)
+    _steps(env, 20)
+    env.request_feedback()  # round 1: 3 pairs asked
+    checkpoint = env.state_dict()
+    assert teacher.wait_rendered(60)
+    _answer_every_shown_pair(teacher.queue, "ana", "left")
+    env.request_feedback()  # takes round 1's answers; round 2 asks the other 3 pairs
+    assert env.num_queries == 6 and teacher.wait_rendered(60)
+    _answer_every_shown_pair(teacher.queue, "ana", "left")
+    teacher.close()  # killed before a checkpoint holds round 2
+
+    again = WebTeacher(tmp_path, WebTeacherConfig(timeout_s=0))
+    resumed = _env(None, max_feedback=6)
+    resumed.load_state_dict(checkpoint)
+    resumed.session.teacher = again
+    again.attach(resumed)
+    assert resumed.num_queries == 6  # round 2's pairs were shown: the budget is spent
+    _steps(resumed, 20)
+    resumed.request_feedback()  # asks no pair; trains on the 6 answers
+    assert again.wait_rendered(60)
+    _answer_every_shown_pair(again.queue, "ana", "left")
+    again.flush()
+    assert again.queue.progress()["asked_total"] == 6
+    assert resumed.num_feedback == 6 and resumed.num_queries == 6
+    again.close()
+
+
+def test_a_run_on_a_queue_without_a_run_id_resumes_from_the_same_checkpoint_twice(tmp_path):
+    import sqlite3
+
+    teacher = WebTeacher(tmp_path, WebTeacherConfig(timeout_s=0))
+    env = _env(teacher)
+    _steps(env, 20)
+    env.request_feedback()
+    assert teacher.wait_rendered(60)
+    _answer_every_shown_pair(teacher.queue, "ana", "right")
+    checkpoint = env.state_dict()
+    teacher.close()
+    # as written before run ids were recorded: none in the queue, none in the checkpoint
+    with sqlite3.connect(tmp_path / "web_queue.sqlite") as db:
+        db.execute("DELETE FROM meta")
+    checkpoint.pop("run_id")
+
+    for _ in range(2):  # resumed, killed before its next checkpoint, and resumed again
+        again = WebTeacher(tmp_path, WebTeacherConfig(timeout_s=0))
+        resumed = _env(None)
+        resumed.load_state_dict(checkpoint)
+        resumed.session.teacher = again
+        again.attach(resumed)
+        assert again.flush() == 3 and resumed.num_feedback == 3
+        again.close()
+    # a new run is still refused
+    other = WebTeacher(tmp_path, WebTeacherConfig(timeout_s=0))
+    _env(other)
+    with pytest.raises(ConfigError, match=r"belongs to another training run: .* \(the queue "
+                       "was written before run ids were recorded, and this env has asked no "
+                       r"pair\)"):  # fmt: skip
+        other.flush()
+    other.close()

@@ -201,8 +201,9 @@ class OffPolicyAgent(LoopState):
 
     @property
     def labels_spent(self) -> bool:
-        """True once a learned-reward agent's env has asked its whole label budget: the reward
-        model no longer changes, and a TD3 backbone explores with ``final_noise``."""
+        """True once a learned-reward agent's env has asked its whole label budget: no pair is
+        asked any more (a web teacher's late answers still update the reward model), and a TD3
+        backbone explores with ``final_noise``."""
         pref = self.pref_env  # never None for a learned-reward agent (checked at construction)
         return (
             self.cfg.learned_reward

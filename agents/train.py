@@ -255,9 +255,9 @@ def train(
             f"(torch {torch.__version__}); use --device cpu."
         )
     torch.set_num_threads(spec.threads)
-    os.makedirs(out, exist_ok=True)
     if resume is None:
-        prepare_fresh_run(out, overwrite)
+        if os.path.isdir(out) and not overwrite:
+            prepare_fresh_run(out, overwrite)  # refuses a used folder before any work
         spec, filled = with_env_defaults(replace(spec, out=out))
         if filled:
             print(f"pbrl-gym train: {spec.env} defaults applied (an explicit flag overrides "
@@ -310,6 +310,15 @@ def train(
         raise ConfigError(
             f"--snapshot-every saves an actor's weights; {name} ({type(agent).__name__}) has none."
         )
+    # Every flag is checked by now: a refused one leaves no folder behind.
+    os.makedirs(out, exist_ok=True)
+    if resume is None:
+        try:
+            prepare_fresh_run(out, overwrite)
+        except ConfigError:
+            env.close()
+            eval_env.close()
+            raise
     rerun = None
     if spec.rerun:
         from pbrl_gym.viz import RerunLogger
@@ -379,10 +388,21 @@ def train(
     if rerun is not None:
         rerun.close()
     if pref_env is not None and pref_env.num_feedback == 0:
+        if web is not None and pref_env.num_queries > 0:
+            why = (
+                f"nobody answered its {pref_env.num_queries} pairs on the labelling page (or "
+                f"every answer was a skip). They stay queued: `pbrl-gym label {out}` serves "
+                f"them, and `pbrl-gym train --resume {out} --steps N` (N above {agent.num_steps})"
+                " trains on the answers given there"
+            )
+        else:
+            why = (
+                f"no feedback round found two complete segments of {pref_env.segment_length} "
+                "steps, or the teacher skipped every pair; shorten --segment-length, raise "
+                "--steps, or check the teacher"
+            )
         raise FeedbackError(
             f"the run in {out} trained on an untrained learned reward: it got 0 labels "
-            f"({pref_env.num_queries} asked). No feedback round found two complete segments of "
-            f"{pref_env.segment_length} steps, or the teacher skipped every pair; shorten "
-            "--segment-length, raise --steps, or check the teacher. Its outputs are written."
+            f"({pref_env.num_queries} asked): {why}. Its outputs are written."
         )
     return summary

@@ -190,6 +190,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     demo = sub.add_parser(
         "demo",
         allow_abbrev=False,
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
         help="label pairs of a MuJoCo env with a scripted teacher and fit the reward ensemble",
     )
     from pbrl_gym import demo as demo_module

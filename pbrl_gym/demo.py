@@ -28,13 +28,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--labels", type=int, default=100, help="preference labels to collect")
     parser.add_argument("--rounds", type=int, default=10, help="feedback rounds")
     parser.add_argument("--steps-per-round", type=int, default=2000, help="env steps per round")
-    parser.add_argument("--segment-length", type=int, default=25)
+    parser.add_argument("--segment-length", type=int, default=25, help="steps per segment")
     parser.add_argument("--margin", type=float, default=0.05, help="PMR margin eps (0: plain BT)")
-    parser.add_argument("--sampler", default="disagreement")
-    parser.add_argument("--reward-updates", type=int, default=200)
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--sampler", default="disagreement", help="query sampler")
+    parser.add_argument(
+        "--reward-updates", type=int, default=200, help="reward-model updates per round"
+    )
+    parser.add_argument("--seed", type=int, default=0, help="seed of everything")
     parser.add_argument("--store", default=None, help="SQLite file to keep the labels in")
-    parser.add_argument("--held-out-episodes", type=int, default=30)
+    parser.add_argument(
+        "--held-out-episodes", type=int, default=30, help="episodes the agreement is measured on"
+    )
 
 
 def run(args: argparse.Namespace) -> int:

@@ -424,7 +424,7 @@ def test_flags_the_algorithm_would_ignore_are_refused(tmp_path, capsys):
     for i, (flags, message) in enumerate(cases):
         assert main([*base, "--out", str(tmp_path / str(i)), *flags]) == 2, flags
         assert message in capsys.readouterr().err, flags
-        assert not (tmp_path / str(i) / "config.json").exists()
+        assert not (tmp_path / str(i)).exists()  # refused before anything is written
 
 
 def test_a_learned_reward_run_without_labels_fails_loudly(tmp_path, capsys):
@@ -666,3 +666,10 @@ def test_a_run_saved_with_unused_label_options_still_resumes(finished_run, tmp_p
     config["spec"]["label_timeout"] = 5.0  # an earlier version kept it for a scripted run
     (run / "config.json").write_text(json.dumps(config))
     assert main(["train", "--resume", str(run), "--no-progress"]) == 0
+
+
+def test_demo_help_shows_the_defaults(capsys):
+    with pytest.raises(SystemExit):
+        main(["demo", "--help"])
+    out = capsys.readouterr().out
+    assert "(default: Hopper-v5)" in out and "(default: 0.05)" in out

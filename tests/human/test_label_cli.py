@@ -18,7 +18,8 @@ def test_train_with_a_web_teacher_queues_rounds_and_label_exports_them(tmp_path,
     # Nobody answers in this asynchronous run, so it ends without labels (exit status 2).
     assert main(args) == 2
     err = capsys.readouterr().err
-    assert "labelling page: http://127.0.0.1:" in err and "got 0 labels" in err
+    assert "labelling page: http://127.0.0.1:" in err and "got 0 labels (10 asked)" in err
+    assert "nobody answered its 10 pairs on the labelling page" in err
     queue = LabelQueue(out / QUEUE_FILE)
     assert queue.progress()["asked_total"] == 10
     assert len(list((out / CLIPS_DIR).glob("*.mp4"))) == 20
@@ -32,6 +33,9 @@ def test_train_with_a_web_teacher_queues_rounds_and_label_exports_them(tmp_path,
     row = json.loads(line)
     assert (row["annotator"], row["choice"], row["label"]) == ("ana", "left", 0.0)
     assert len(row["obs0"]) == 10 and row["format"] == "pbrl-gym-labels/1"
+    # As the error said: the run continued takes the answer given after it ended.
+    assert main(["train", "--resume", str(out), "--steps", "400"]) == 0
+    assert json.loads((out / "eval.json").read_text())["labels"] == 1.0
 
 
 def test_web_teacher_on_an_env_without_restorable_states_records_frames(tmp_path, capsys):
@@ -60,7 +64,7 @@ def test_web_teacher_on_an_env_without_restorable_states_records_frames(tmp_path
 def test_overwrite_never_removes_answers_and_removes_an_unanswered_queue(tmp_path, capsys):
     from agents.run_dir import WEB_FILES
 
-    assert WEB_FILES == (QUEUE_FILE, CLIPS_DIR)
+    assert WEB_FILES == (QUEUE_FILE, f"{QUEUE_FILE}-wal", f"{QUEUE_FILE}-shm", CLIPS_DIR)
     out = tmp_path / "run"
     args = ["train", "--env", "HalfCheetah-v5", "--steps", "300", "--out", str(out),
             "--teacher", "web", "--label-timeout", "0", "--no-rerun", *TINY]  # fmt: skip

@@ -99,6 +99,10 @@ def main() -> None:
     parser.add_argument("--labels", type=int, default=100)
     parser.add_argument("--episodes", type=int, default=10, help="final evaluation episodes")
     parser.add_argument("--out", default="docs/results/termination.json")
+    parser.add_argument(
+        "--algos", nargs="+", choices=[a for _, a in RUNS], default=None,
+        help="run only these (default: all); their rows replace the same rows of an existing --out",
+    )  # fmt: skip
     args = parser.parse_args()
     _register()
     from agents.spec import TrainSpec
@@ -110,6 +114,8 @@ def main() -> None:
               f"({'continuous' if continuous else 'discrete'})", flush=True)  # fmt: skip
     for seed in [int(s) for s in args.seeds.split(",")]:
         for env_id, algo in RUNS:
+            if args.algos is not None and algo not in args.algos:
+                continue
             pref = {} if algo.endswith("-true") else {"max_feedback": args.labels,
                                                        "segment_length": 25}  # fmt: skip
             out = tempfile.mkdtemp(prefix=f"term-{algo}-")
@@ -131,9 +137,15 @@ def main() -> None:
             rows.append(row)
             print(json.dumps(row), flush=True)
     random = {"discrete": random_success(False), "continuous": random_success(True)}
+    result = {"random_success": random, "goal": GOAL, "limit": LIMIT, "runs": rows}
+    if args.algos is not None and os.path.exists(args.out):  # keep the rows not run again
+        with open(args.out, encoding="utf-8") as f:
+            result = json.load(f)
+        new = {(r["env"], r["algo"], r["seed"]): r for r in rows}
+        old = [new.pop((r["env"], r["algo"], r["seed"]), r) for r in result["runs"]]
+        result["runs"] = old + list(new.values())  # in place, new ones at the end
     with open(args.out, "w", encoding="utf-8") as f:
-        json.dump({"random_success": random, "goal": GOAL, "limit": LIMIT, "runs": rows}, f,
-                  indent=2)  # fmt: skip
+        json.dump(result, f, indent=2)
 
 
 if __name__ == "__main__":

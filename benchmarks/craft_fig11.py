@@ -86,7 +86,9 @@ def read_run(path: Path) -> dict[str, float] | None:
     episodes = [r for r in rows if r["event"] == "episode" and r["step"] > 0.8 * STEPS]
     times = [r["time"] for r in rows if "time" in r]
     labels = [r.get("labels", r.get("num_feedback")) for r in rows if r["event"] == "feedback"]
+    preference = json.loads((path / "config.json").read_text()).get("preference")
     return {
+        "margin": None if preference is None else preference["margin"],
         "eval_return": ev["eval/return_true"],
         "eval_success": ev["eval/success_rate"],
         "train_return_last20": float(np.mean([r["return_true"] for r in episodes])),
@@ -124,7 +126,13 @@ def recorded_runs() -> dict[tuple[str, str, int], dict[str, object]]:
     if not path.exists():
         return {}
     runs = json.loads(path.read_text())["runs"]
-    return {(r["task"], r["method"], r["seed"]): r for r in runs if r["finished"]}
+    return {(r["task"], r["method"], r["seed"]): r for r in runs if r["finished"] and _current(r)}
+
+
+def _current(row: dict[str, object]) -> bool:
+    """False for a discrete PEBBLE run trained with STAR's preference margin (``pebble-discrete``
+    did so before it took PEBBLE's margin of 0): such a run is run again."""
+    return row["method"] != "pebble-discrete" or row.get("margin") == 0.0
 
 
 def summarise() -> list[dict[str, object]]:
@@ -150,7 +158,7 @@ def summarise() -> list[dict[str, object]]:
     }
     (RESULTS / "craft_fig11.json").write_text(json.dumps(summary, indent=2) + "\n")
     keys = ["task", "method", "seed", "finished", "eval_return", "eval_success",
-            "train_return_last20", "wall_s"]  # fmt: skip
+            "train_return_last20", "wall_s", "margin"]  # fmt: skip
     with open(RESULTS / "craft_fig11.csv", "w", newline="", encoding="utf-8") as f:
         writer = csv.DictWriter(f, fieldnames=keys, extrasaction="ignore")
         writer.writeheader()
